@@ -7,11 +7,17 @@ events per second, best of ``--repeat`` runs, including the allocation of the gr
 
     python benchmarks/bench_voxel.py                 # 5 M events, both sizes, both coordinate types
     python benchmarks/bench_voxel.py --events 1000000 --repeat 3
+    python benchmarks/bench_voxel.py --sizes 640x480 --coords float --reference-repeat 0   # no reference timing
+    git show HEAD:src/eventvo/events/voxel.py > /tmp/voxel_head.py   # before/after a change, interleaved:
+    python benchmarks/bench_voxel.py --baseline /tmp/voxel_head.py --reference-repeat 0
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib.util
+import os
+import sys
 import time
 
 import numpy as np
@@ -75,52 +81,91 @@ def make_events(n: int, height: int, width: int, scene: str, floats: bool, seed:
     return np.minimum(x, width - 1).astype(np.uint16), np.minimum(y, height - 1).astype(np.uint16), t, p
 
 
-def best_time(fn, repeat: int) -> float:
-    best = float("inf")
+def best_times(fns, repeat: int) -> list[float]:
+    """Best wall time of each function over ``repeat`` rounds, the functions run in turn each round
+    (so that a change in the machine's load affects all of them alike)."""
+    best = [float("inf")] * len(fns)
     for _ in range(repeat):
-        start = time.perf_counter()
-        fn()
-        best = min(best, time.perf_counter() - start)
+        for k, fn in enumerate(fns):
+            start = time.perf_counter()
+            fn()
+            best[k] = min(best[k], time.perf_counter() - start)
     return best
+
+
+def load_voxel_module(path: str):
+    """Import another version of ``eventvo/events/voxel.py`` (e.g. from ``git show``) as a module of
+    ``eventvo.events``, so that its relative imports resolve."""
+    spec = importlib.util.spec_from_file_location("eventvo.events._baseline_voxel", path)
+    if spec is None:
+        raise SystemExit(f"{path}: not a Python file")
+    module = importlib.util.module_from_spec(spec)
+    # numba's cache finds a kernel's module by name when it loads the kernel again.
+    sys.modules[spec.name] = module
+    spec.loader.exec_module(module)
+    return module
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--events", type=int, default=5_000_000)
     parser.add_argument("--repeat", type=int, default=5, help="runs of eventvo's kernel (best is reported)")
-    parser.add_argument("--reference-repeat", type=int, default=2, help="runs of the reference")
+    parser.add_argument("--reference-repeat", type=int, default=2, help="runs of the reference (0: check only)")
     parser.add_argument("--scenes", default="uniform,edges")
+    parser.add_argument("--sizes", default="640x480,240x180", help="comma-separated WIDTHxHEIGHT")
+    parser.add_argument("--coords", default="int,float", help="int (raw events), float (undistorted), or both")
+    parser.add_argument(
+        "--baseline", metavar="VOXEL_PY", help="another voxel.py to time too, interleaved run by run with eventvo's"
+    )
     args = parser.parse_args()
     torch.set_num_threads(1)
+    sizes = [tuple(int(v) for v in size.split("x"))[::-1] for size in args.sizes.split(",")]
+    coords = args.coords.split(",")
+    if not set(coords) <= {"int", "float"}:
+        raise SystemExit(f"unknown --coords {args.coords!r}; use int, float or int,float")
+    baseline = load_voxel_module(args.baseline).voxel_grid if args.baseline else None
+    load_before = os.getloadavg()
 
     rows = []
-    for height, width in ((480, 640), (180, 240)):
+    for height, width in sizes:
         for scene in args.scenes.split(","):
-            for floats in (False, True):
+            for floats in [c == "float" for c in coords]:
                 x, y, t, p = make_events(args.events, height, width, scene, floats)
                 ours = voxel_grid(x, y, t, p, height, width)  # also compiles / loads the numba cache
                 ref = reference_to_voxel_grid(x, y, t, p.copy(), height, width)
                 if floats:
                     torch.testing.assert_close(ours, ref, rtol=1e-5, atol=1e-5)
                     diff = (ours - ref).abs().max().item()
-                    agree = f"max |diff| {diff:.1e}"
+                    agree = f"max abs diff {diff:.1e}"
                 else:
                     if not torch.equal(ours, ref):
                         raise SystemExit(f"integer grids differ for {width}x{height} {scene}")
                     agree = "bit-identical"
-                t_ours = best_time(lambda: voxel_grid(x, y, t, p, height, width), args.repeat)
-                t_ref = best_time(
-                    lambda: reference_to_voxel_grid(x, y, t, p.copy(), height, width), args.reference_repeat
-                )
-                rows.append((f"{width}x{height}", scene, "float" if floats else "int", args.events / t_ref / 1e6,
-                             args.events / t_ours / 1e6, t_ref / t_ours, agree))
+                fns = [lambda: voxel_grid(x, y, t, p, height, width)]
+                if baseline is not None:
+                    same = torch.equal(baseline(x, y, t, p, height, width), ours)
+                    agree += ", baseline " + ("identical" if same else "differs")
+                    fns.append(lambda: baseline(x, y, t, p, height, width))
+                t_ours, *t_base = best_times(fns, args.repeat)
+                t_ref = best_times(
+                    [lambda: reference_to_voxel_grid(x, y, t, p.copy(), height, width)], args.reference_repeat
+                )[0]
+                rate = args.events / 1e6
+                rows.append((f"{width}x{height}", scene, "float" if floats else "int", rate / t_ref,
+                             rate / t_base[0] if t_base else None, rate / t_ours, t_ref / t_ours, agree))
                 print(*rows[-1], flush=True)
 
+    load = ", ".join(f"{a:.2f}/{b:.2f}" for a, b in zip(load_before, os.getloadavg()))
     print(f"\n{args.events / 1e6:g} M events, 5 bins, one thread (torch.set_num_threads(1)); M events/s, best run")
-    print("| size | scene | coords | reference (torch) | eventvo (numba) | speed-up | agreement |")
-    print("|---|---|---|---|---|---|---|")
-    for size, scene, coords, ref_rate, our_rate, speedup, agree in rows:
-        print(f"| {size} | {scene} | {coords} | {ref_rate:.2f} | {our_rate:.1f} | {speedup:.0f}x | {agree} |")
+    print(f"load average (1/5/15 min) before/after: {load}")
+    base_head = " baseline |" if baseline is not None else ""
+    print(f"| size | scene | coords | reference (torch) |{base_head} eventvo (numba) | speed-up | agreement |")
+    print("|---" * (7 + (baseline is not None)) + "|")
+    for size, scene, coords, ref_rate, base_rate, our_rate, speedup, agree in rows:
+        timed = args.reference_repeat > 0
+        ref_cell, speedup_cell = (f"{ref_rate:.2f}", f"{speedup:.0f}x") if timed else ("-", "-")
+        base_cell = f" {base_rate:.1f} |" if baseline is not None else ""
+        print(f"| {size} | {scene} | {coords} | {ref_cell} |{base_cell} {our_rate:.1f} | {speedup_cell} | {agree} |")
 
 
 if __name__ == "__main__":

@@ -301,7 +301,7 @@ def _add_train(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", metavar="DIR", help="run folder (checkpoints, logs), overriding run.out_dir")
     p.add_argument("--resume", action="store_true", help="continue from the newest checkpoint in the run folder")
     p.add_argument("--steps", type=int, metavar="N", help="total optimiser steps, overriding optim.steps")
-    p.add_argument("--init", metavar="CKPT", help="fine-tune from a checkpoint (eventvo's or the official DEVO file)")
+    p.add_argument("--init", metavar="CKPT", help="start from a checkpoint (eventvo's or the official DEVO file); set loss.structure_only_steps: 0 in the config when it already tracks")
     p.add_argument("--simulate", type=int, metavar="K",
                    help="first simulate the missing ones of K training sequences (4 s, 240x180) into the first --data folder")
     p.add_argument("--device", help="auto (default: CUDA when available), cpu, cuda, cuda:K")
@@ -489,8 +489,10 @@ def _report_run(result, out: str, plot: str | None, ply: str | None, title: str)
 def _add_run(p: argparse.ArgumentParser) -> None:
     _add_common_input(p)
     p.add_argument("--out", metavar="TXT", help="trajectory, TUM format (default: <input>_traj.txt next to the input)")
-    p.add_argument("--calib", metavar="FILE", help="calibration file (Kalibr, OpenCV/ROS YAML, Basalt JSON, eventvo), "
+    p.add_argument("--calib", metavar="FILE", help="calibration file (Kalibr, OpenCV/ROS YAML, Basalt JSON, ECD calib.txt, eventvo), "
                                                    "overriding the input's")
+    p.add_argument("--camera", type=int, metavar="K",
+                   help="camera K of a --calib file that holds several (Kalibr camK, Basalt's K-th)")
     p.add_argument("--intrinsics", metavar="FX,FY,CX,CY", help="pinhole intrinsics (px), overriding the input's")
     windows = p.add_mutually_exclusive_group()
     windows.add_argument("--window-ms", type=float, metavar="MS",
@@ -517,7 +519,7 @@ def _cmd_run(args: argparse.Namespace) -> int:
     model, config, device = _tracking_setup(args)
     result = _track_with_progress(
         _open_input(args), model, config, device, args.seed, args.quiet, calib=args.calib,
-        intrinsics=args.intrinsics, window_ms=args.window_ms, window_events=args.window_events,
+        intrinsics=args.intrinsics, camera=args.camera, window_ms=args.window_ms, window_events=args.window_events,
     )
     _report_run(result, str(out), args.plot, args.ply, f"eventvo run {source.name}")
     return 0

@@ -81,7 +81,17 @@ def test_run_writes_trials_reports_and_plots(single, bench):
                 for k in range(2)]
         assert float(row["ate_cm"]) == pytest.approx(np.median(ates))
         assert row["failures"] == "0" and row["failed"] == "0" and row["paper_ate_cm"] == ""
+        paths = [json.loads((out / "trials" / seq / f"trial_{k}.json").read_text())["metrics"]["gt_path_length_m"]
+                 for k in range(2)]
+        assert float(row["ate_path_pct"]) == pytest.approx(np.median([a / p for a, p in zip(ates, paths)]))
+        # the exact oracle beats the estimate that never moves by far
+        assert float(row["identity_path_pct"]) > 10 * float(row["ate_path_pct"])
+    summary = report["summary"]
+    assert summary["sequences"] == len(SIMS) and summary["failed_sequences"] == 0
+    assert summary["median_ate_path_pct"] == pytest.approx(np.median([r["ate_path_pct"] for r in report["sequences"]]))
+    assert summary["identity_over_ours"] > 10
     md = (out / "report.md").read_text()
+    assert "median ATE" in md and "the identity pose for every grid" in md
     assert all(f"| {seq} |" in md for seq in bench.sequences) and "--" not in md.split("|---")[-1]
     assert json.loads((out / "report.json").read_text()) == report
     for seq in bench.sequences:
@@ -122,7 +132,8 @@ def test_failed_trials_are_recorded_and_marked(root, tmp_path):
     row = report["sequences"][0]
     assert row["failed"] and row["ate_cm"] is None and row["failures"] == 1
     md = (tmp_path / "report.md").read_text()
-    assert f"| {SIMS[1].name} | -- | -- | -- | 1/1 |" in md and "the network diverged" in md
+    assert f"| {SIMS[1].name} | -- | -- | -- | -- |  | 1/1 |" in md and "the network diverged" in md
+    assert report["summary"]["failed_sequences"] == 1 and report["summary"]["median_ate_path_pct"] is None
 
 
 def test_other_benchmark_in_the_same_folder_is_refused(single, root):
@@ -168,8 +179,8 @@ def test_report_puts_the_papers_devo_beside_ours():
                "mine": [record(0, 0.01, True), record(1, 0.01)]}
     report = bm.build_report(manifest, records)
     md = bm.report_markdown(report)
-    assert "| indoor_forward_3 | 1.50 | 1.00 | 0.40 | 0/2 |  |  | 0.37 |" in md
-    assert "| mine | -- | -- | -- | 1/2 |  |  |  |" in md
+    assert "| indoor_forward_3 | 1.50 | 1.00 | 0.40 |  |  | 0/2 |  |  | 0.37 |" in md
+    assert "| mine | -- | -- | -- | -- |  | 1/2 |  |  |  |" in md
     rows = list(csv.DictReader(io.StringIO(bm.report_csv(report))))
     assert rows[0]["paper_mpe_pct_per_m"] == "0.37" and rows[0]["paper_failed"] == "0"
     assert rows[1]["failed"] == "1" and rows[1]["ate_cm"] == "" and rows[1]["paper_failed"] == ""
@@ -179,7 +190,7 @@ def test_paper_failure_is_marked():
     manifest = {"dataset": "uzh_fpv", "sequences": ["indoor_forward_7"], "trials": 1, "eval_config": {"align": "sim3"}}
     report = bm.build_report(manifest, {"indoor_forward_7": [record(0, 0.01)]})
     report["sequences"][0]["paper"]["failed"] = True  # DEVO never fails there; DPVO does
-    assert "| indoor_forward_7 | 1.00 | 1.00 | 0.50 | 0/1 | -- | -- | -- |" in bm.report_markdown(report)
+    assert "| indoor_forward_7 | 1.00 | 1.00 | 0.50 |  |  | 0/1 | -- | -- | -- |" in bm.report_markdown(report)
 
 
 @given(st.integers(1, 30), st.integers(1, 5), st.integers(1, 7))

@@ -103,6 +103,24 @@ def test_mpe_and_ate_on_a_hand_computed_case():
     assert m.mpe_pct_per_m == pytest.approx(0.1 / 10.0 * 100)  # 1 %/m
     assert m.rot_rmse_deg == pytest.approx(0.0, abs=1e-9)
     assert m.rpe["2m"].n_pairs == 9 and m.rpe["2m"].trans_rmse_m == pytest.approx(0.0, abs=1e-12)
+    assert m.ate_path_pct == pytest.approx(1.0)
+    # The positions 0..10 m lie around their centroid at 5 m: RMS distance sqrt(mean((k - 5)^2)) = sqrt(10).
+    assert m.identity_ate_m == pytest.approx(np.sqrt(10.0))
+
+
+def test_identity_baseline_equals_the_ate_of_a_barely_moving_estimate():
+    # A constant trajectory cannot be aligned; one that jitters by 1e-9 m can, and Sim(3)
+    # shrinks it onto the centroid (keeping only what the jitter happens to share with the
+    # ground truth): its ATE is at most the baseline's and close to it.
+    gt = random_walk(40, seed=3)
+    q = np.tile([0, 0, 0, 1.0], (40, 1))
+    wiggle = np.random.default_rng(0).normal(size=(40, 3)) * 1e-9
+    still = evaluate(Trajectory.from_arrays(gt.t, np.c_[wiggle, q]), gt).metrics
+    assert still.identity_ate_m is not None
+    assert 0.95 * still.identity_ate_m < still.ate_rmse_m <= still.identity_ate_m
+    stuck = evaluate(Trajectory.from_arrays(gt.t, np.c_[np.zeros((40, 3)), q]), gt).metrics
+    assert stuck.failed and stuck.identity_ate_m == pytest.approx(still.identity_ate_m)
+    assert stuck.gt_path_length_m == pytest.approx(still.gt_path_length_m)
 
 
 def test_coverage_counts_holes_and_ignores_ground_truth_dropouts():

@@ -294,6 +294,21 @@ def test_unreadable_and_single_camera_index(tmp_path):
         load_calibration(bad_json)
 
 
+def test_ecd_calib_txt_is_detected_and_needs_the_sensor_size(tmp_path):
+    path = _write(tmp_path, "calib.txt", "199.092366 198.82882 132.192071 110.712251 -0.368436 0.150947 -0.000296 -0.000759 0.0\n")
+    calib = load_calibration(path, resolution=(240, 180))
+    assert (calib.width, calib.height, calib.fx, calib.cy) == (240, 180, 199.092366, 110.712251)
+    assert calib.distortion_model == "radtan" and calib.distortion[:2] == (-0.368436, 0.150947)
+    with pytest.raises(InputError, match="holds no resolution") as info:
+        load_calibration(path)
+    assert info.value.path == str(path)
+    with pytest.raises(InputError, match="single camera; camera 1"):
+        load_calibration(path, camera=1, resolution=(240, 180))
+    # three numbers are neither calib.txt nor a mapping
+    with pytest.raises(InputError, match="must hold a mapping"):
+        load_calibration(_write(tmp_path, "three.txt", "1 2 3\n"), resolution=(240, 180))
+
+
 def test_parse_intrinsics():
     calib = parse_intrinsics("320.5, 321,160 , 120", 320, 240)
     assert calib == Calibration(320, 240, 320.5, 321.0, 160.0, 120.0)

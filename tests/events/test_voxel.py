@@ -212,3 +212,75 @@ def test_rescale_normalisation():
     assert torch.equal(normalize_rescale(only_pos), torch.tensor([[[0.0, 0.5], [1.0, 0.0]]]))
     assert torch.equal(normalize_voxels(g, "none"), g)
     assert torch.equal(normalize_voxels(g, "rescale"), out)
+
+
+def _awkward_float_events(rng, n, height, width, t_span):
+    """Float events with every awkward case: off the image, NaN, inf, integer-valued and on the
+    last row/column, repeated timestamps and several events at the window's last timestamp."""
+    x = rng.uniform(-2.0, width + 1.0, n).astype(np.float32)
+    y = rng.uniform(-2.0, height + 1.0, n).astype(np.float32)
+    kind = rng.integers(0, 12, n)
+    x[kind == 0] = np.nan
+    y[kind == 1] = -np.inf
+    x[kind == 2] = np.floor(x[kind == 2])
+    y[kind == 3] = height - 1
+    x[kind == 4] = width - 1
+    t = np.sort(rng.integers(0, t_span + 1, n)).astype(np.int64)
+    t[0], t[-max(1, n // 20) :] = 0, t_span
+    return x, y, t, rng.integers(0, 2, n).astype(np.int8)
+
+
+def _event_order_voxel_grid(x, y, t, p, height, width, bins):
+    """Brute force: each event's in-grid corners added in event order, weights as the reference's."""
+    out = np.zeros((bins, height, width), np.float32)
+    duration = float(t[-1] - t[0])
+    for xi, yi, ti, pi in zip(x.astype(np.float64), y.astype(np.float64), t, p):
+        tn = (float(ti - t[0]) * (bins - 1)) / duration
+        pol = 1.0 if pi > 0 else -1.0
+        for cx in (np.floor(xi), np.floor(xi) + 1):
+            for cy in (np.floor(yi), np.floor(yi) + 1):
+                for ct in (np.floor(tn), np.floor(tn) + 1):
+                    if 0 <= cx <= width - 1 and 0 <= cy <= height - 1 and 0 <= ct <= bins - 1:
+                        w = pol * (1 - abs(cx - xi)) * (1 - abs(cy - yi)) * (1 - abs(ct - tn))
+                        out[int(ct), int(cy), int(cx)] += np.float32(w)
+    return torch.from_numpy(out)
+
+
+@pytest.mark.parametrize(("n", "bins"), [(5000, 2), (3000, 5), (50, 1)])
+def test_float_coordinates_equal_event_order_sum(n, bins):
+    # bins=2 puts ~all events in one time bin: several of the kernel's blocks, with prefetching
+    # across them; awkward events (borders, NaN, inf, last bin) interleave with interior ones.
+    x, y, t, p = _awkward_float_events(np.random.default_rng(n), n, 20, 30, 40_000)
+    assert torch.equal(voxel_grid(x, y, t, p, 20, 30, bins), _event_order_voxel_grid(x, y, t, p, 20, 30, bins))
+
+
+@settings(max_examples=60, deadline=None)
+@given(
+    n=st.integers(2, 300),
+    bins=st.integers(1, 6),
+    height=st.integers(1, 12),
+    width=st.integers(1, 12),
+    t_span=st.integers(1, 10_000),
+    seed=st.integers(0, 2**32 - 1),
+)
+def test_float_coordinates_match_reference_property(n, bins, height, width, t_span, seed):
+    x, y, t, p = _awkward_float_events(np.random.default_rng(seed), n, height, width, t_span)
+    ours = voxel_grid(x, y, t, p, height, width, bins)
+    ref = reference_voxel_grid(x, y, t, p, height, width, bins)
+    # Same float32 terms summed in another order: each sum is within (terms - 1) * 2^-24 * sum|terms|.
+    abs_sum = reference_voxel_grid(x, y, t, np.ones(n), height, width, bins)
+    assert torch.isfinite(ours).all()
+    assert ((ours - ref).abs() <= 2 * n * 2.0**-24 * abs_sum + 1e-12).all()
+
+
+@settings(max_examples=40, deadline=None)
+@given(n=st.integers(2, 300), bins=st.integers(1, 6), size=st.integers(1, 12), seed=st.integers(0, 2**32 - 1))
+def test_mass_equals_polarity_sum_for_float_coordinates_inside(n, bins, size, seed):
+    # Coordinates in [0, W - 1] x [0, H - 1]: every corner with weight is in the grid.
+    rng = np.random.default_rng(seed)
+    x = rng.uniform(0.0, size - 1.0, n).astype(np.float32)
+    y = rng.uniform(0.0, size + 2.0, n).astype(np.float32)
+    t = np.sort(rng.integers(0, 5_000, n))
+    p = rng.integers(0, 2, n)
+    grid = voxel_grid(x, y, t, p, size + 3, size, bins)
+    assert math.isclose(grid.double().sum().item(), float(np.where(p > 0, 1, -1).sum()), rel_tol=1e-5, abs_tol=1e-4)

@@ -130,7 +130,9 @@ def test_fine_tuning_starts_from_the_given_weights(tiny_data, tmp_path, tiny_con
     tuned = Trainer(cfg, progress=False)
     for k, v in source.network.state_dict().items():
         assert torch.equal(tuned.network.state_dict()[k], v)
-    assert not tuned.structure_only(0)
+    assert tuned.structure_only(0) == (cfg.loss.structure_only_steps > 0)
+    cfg.loss.structure_only_steps = 5
+    assert Trainer(cfg, progress=False).structure_only(4) and not Trainer(cfg, progress=False).structure_only(5)
 
 
 def test_fine_tuning_from_an_official_layout_file(tiny_data, tmp_path, tiny_config):

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import yaml
 
 from eventvo import ConfigError, InputError
 from eventvo.events import Calibration, EventArray, Recording, save_calibration
@@ -36,6 +37,21 @@ def test_calibration_precedence(tmp_path):
         camera_of(rec, calib=tmp_path / "big.yaml")
     with pytest.raises(InputError, match="rec.h5: has no calibration"):
         camera_of(recording(calib=None))
+
+
+def test_calibration_camera_and_ecd_calib_txt(tmp_path):
+    rec = recording()
+    cams = {f"cam{i}": {"camera_model": "pinhole", "intrinsics": [40.0 + i, 40.0, 31.5, 23.5],
+                        "distortion_model": "radtan", "distortion_coeffs": [0.0, 0.0, 0.0, 0.0],
+                        "resolution": [64, 48]} for i in range(2)}
+    (tmp_path / "camchain.yaml").write_text(yaml.safe_dump(cams))
+    assert camera_of(rec, calib=tmp_path / "camchain.yaml").fx == 40.0
+    assert camera_of(rec, calib=tmp_path / "camchain.yaml", camera=1).fx == 41.0
+    with pytest.raises(ConfigError, match="--camera"):
+        camera_of(rec, camera=1)
+    (tmp_path / "calib.txt").write_text("50 51 31.5 23.5 0 0 0 0 0\n")
+    # calib.txt has no resolution: the events' sensor size is used
+    assert camera_of(rec, calib=tmp_path / "calib.txt") == Calibration(64, 48, 50.0, 51.0, 31.5, 23.5)
 
 
 def test_window_precedence():

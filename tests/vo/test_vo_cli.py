@@ -100,6 +100,7 @@ def test_bad_inputs_give_one_line_errors_and_no_output(files, tmp_path, capsys):
     expect_error(capsys, ["run", str(seq), "--weights", str(junk), *base[2:]], "junk.pt")
     expect_error(capsys, ["run", str(seq), *base, "--intrinsics", "1,2,3"], "--intrinsics")
     expect_error(capsys, ["run", str(seq), *base, "--device", "tpu"], "--device")
+    expect_error(capsys, ["run", str(seq), *base, "--camera", "1"], "--camera", "--calib")
     expect_error(capsys, ["run", str(seq), *base[:4], "--out", str(tmp_path / "no" / "t.txt"), "--quiet"], "does not exist")
     sparse = tmp_path / "sparse.txt"  # 300 events over 0.6 s: every grid below the 2 % rule
     write_txt(sparse, read_events(seq).slice_index(0, 300))

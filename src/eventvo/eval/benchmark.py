@@ -298,6 +298,8 @@ class SequenceSummary:
     mpe_pct_per_m: float | None
     failed: bool
     reasons: tuple[str, ...]
+    ate_path_pct: float | None = None
+    identity_path_pct: float | None = None
 
 
 def summarise(sequence: str, records: Sequence[dict[str, Any]]) -> SequenceSummary:
@@ -308,12 +310,19 @@ def summarise(sequence: str, records: Sequence[dict[str, Any]]) -> SequenceSumma
     def median(key: str, scale: float) -> float | None:
         return median_with_failures([None if x.get(key) is None else x[key] * scale for x in met], failed)
 
+    def path_pct(key: str) -> list[float | None]:
+        return [100.0 * x[key] / x["gt_path_length_m"] if x.get(key) is not None and x.get("gt_path_length_m")
+                else None for x in met]
+
     ate = median("ate_rmse_m", 100.0)
     seq_failed = sum(failed) * 2 >= len(records)
     reasons = tuple(f"trial {r['trial']}: {r['reason']}" for r in records if r["failed"])
+    identity = [v for v in path_pct("identity_ate_m") if v is not None]
     return SequenceSummary(sequence, len(records), sum(failed), None if seq_failed else ate,
                            None if seq_failed else median("rot_rmse_deg", 1.0),
-                           None if seq_failed else median("mpe_pct_per_m", 1.0), seq_failed, reasons)
+                           None if seq_failed else median("mpe_pct_per_m", 1.0), seq_failed, reasons,
+                           None if seq_failed else median_with_failures(path_pct("ate_rmse_m"), failed),
+                           float(np.median(identity)) if identity else None)
 
 
 def _paper(dataset_name: str, sequence: str) -> paper_results.PaperResult | None:
@@ -360,6 +369,7 @@ def build_report(manifest: dict[str, Any], records: dict[str, list[dict[str, Any
         rows.append({
             "sequence": seq, "trials": s.trials, "failures": s.failures, "failed": s.failed,
             "ate_cm": s.ate_cm, "rot_rmse_deg": s.rot_rmse_deg, "mpe_pct_per_m": s.mpe_pct_per_m,
+            "ate_path_pct": s.ate_path_pct, "identity_path_pct": s.identity_path_pct,
             "failure_reasons": list(s.reasons),
             "paper": None if paper is None else {
                 "label": paper_results.paper_label(name, seq), "failed": paper.failed, "ate_cm": paper.ate_cm,
@@ -368,14 +378,27 @@ def build_report(manifest: dict[str, Any], records: dict[str, list[dict[str, Any
                      | {"ate_cm": None if not r["metrics"] or r["metrics"]["ate_rmse_m"] is None
                         else r["metrics"]["ate_rmse_m"] * 100} for r in records[seq]],
         })
-    return {"benchmark": manifest, "sequences": rows}
+    return {"benchmark": manifest, "sequences": rows, "summary": overall_summary(rows)}
+
+
+def overall_summary(rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Across sequences: the median ATE as % of path length (a failed sequence counting as +inf),
+    the failed sequences, and the same median for the trivial estimate that never moves."""
+    failed = [bool(r["failed"]) for r in rows]
+    ours = median_with_failures([r.get("ate_path_pct") for r in rows], failed)
+    identity = [r["identity_path_pct"] for r in rows if r.get("identity_path_pct") is not None]
+    base = float(np.median(identity)) if identity else None
+    return {"sequences": len(rows), "failed_sequences": sum(failed), "median_ate_path_pct": ours,
+            "median_identity_path_pct": base,
+            "identity_over_ours": None if ours is None or base is None or ours <= 0 else base / ours}
 
 
 def report_markdown(report: dict[str, Any]) -> str:
     """The report as a Markdown table (medians over trials; "--": failure, as in the paper)."""
     bench = report["benchmark"]
     has_paper = any(r["paper"] is not None for r in report["sequences"])
-    head = ["Sequence", "ATE [cm]", "R_rmse [deg]", "MPE [%/m]", "failed trials"]
+    head = ["Sequence", "ATE [cm]", "R_rmse [deg]", "MPE [%/m]", "ATE [% path]", "identity [% path]",
+            "failed trials"]
     if has_paper:
         head += ["DEVO ATE [cm]", "DEVO R_rmse [deg]", "DEVO MPE [%/m]"]
     lines = [f"# eventvo benchmark: {bench['dataset']}", "",
@@ -384,12 +407,22 @@ def report_markdown(report: dict[str, Any]) -> str:
              "| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in report["sequences"]:
         cells = [r["sequence"], _cell(r["ate_cm"], r["failed"]), _cell(r["rot_rmse_deg"], r["failed"]),
-                 _cell(r["mpe_pct_per_m"], r["failed"]), f"{r['failures']}/{r['trials']}"]
+                 _cell(r["mpe_pct_per_m"], r["failed"]), _cell(r.get("ate_path_pct"), r["failed"]),
+                 _cell(r.get("identity_path_pct"), False), f"{r['failures']}/{r['trials']}"]
         if has_paper:
             p = r["paper"]
             cells += ["", "", ""] if p is None else [_cell(p[k], p["failed"]) for k in
                                                     ("ate_cm", "rot_rmse_deg", "mpe_pct_per_m")]
         lines.append("| " + " | ".join(cells) + " |")
+    summary = report.get("summary") or overall_summary(report["sequences"])
+    if summary["sequences"]:
+        def pct(v: float | None) -> str:
+            return FAILED_CELL if v is None else f"{v:.2f} %"
+        ratio = summary["identity_over_ours"]
+        lines += ["", f"Over {summary['sequences']} sequence(s): median ATE {pct(summary['median_ate_path_pct'])} of "
+                      f"the path length, {summary['failed_sequences']} failed; the identity pose for every grid: "
+                      f"{pct(summary['median_identity_path_pct'])}"
+                      + ("" if ratio is None else f" ({ratio:.1f}x the error)") + "."]
     failures = [(r["sequence"], reason) for r in report["sequences"] for reason in r["failure_reasons"]]
     if failures:
         lines += ["", "## Failed trials", ""] + [f"- {seq}, {reason}" for seq, reason in failures]
@@ -401,11 +434,12 @@ def report_csv(report: dict[str, Any]) -> str:
     buf = io.StringIO()
     w = csv.writer(buf, lineterminator="\n")
     keys = ("ate_cm", "rot_rmse_deg", "mpe_pct_per_m")
-    w.writerow(["sequence", "trials", "failures", "failed", *keys, "paper_failed", *(f"paper_{k}" for k in keys)])
+    ours = (*keys, "ate_path_pct", "identity_path_pct")
+    w.writerow(["sequence", "trials", "failures", "failed", *ours, "paper_failed", *(f"paper_{k}" for k in keys)])
     for r in report["sequences"]:
         p = r["paper"] or {}
         w.writerow([r["sequence"], r["trials"], r["failures"], int(r["failed"]),
-                    *("" if r[k] is None else repr(r[k]) for k in keys),
+                    *("" if r.get(k) is None else repr(r[k]) for k in ours),
                     "" if not p else int(p["failed"]), *("" if p.get(k) is None else repr(p[k]) for k in keys)])
     return buf.getvalue()
 

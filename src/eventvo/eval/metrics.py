@@ -268,6 +268,9 @@ class Metrics:
         rpe: relative pose errors keyed ``"1m"``, ``"1f"``, ...
         lost: the tracker reported losing track.
         failed: the run counts as a failure; failure_reasons: why.
+        identity_ate_m: ATE RMSE of the trivial estimate that never moves (the identity pose for
+            every grid) at the matched times, m: the RMS distance of the matched ground-truth
+            positions to their centroid, which is where any alignment puts a constant position.
     """
 
     n_est: int
@@ -287,6 +290,14 @@ class Metrics:
     lost: bool = False
     failed: bool = False
     failure_reasons: tuple[str, ...] = ()
+    identity_ate_m: float | None = None
+
+    @property
+    def ate_path_pct(self) -> float | None:
+        """ATE RMSE as a percentage of the ground-truth path length (None if either is missing)."""
+        if self.ate_rmse_m is None or not self.gt_path_length_m > 0:
+            return None
+        return 100.0 * self.ate_rmse_m / self.gt_path_length_m
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready dict (None for figures that could not be computed)."""
@@ -337,7 +348,11 @@ def evaluate(est: Trajectory, gt: Trajectory, config: EvalConfig | None = None, 
     reasons: list[str] = ["tracker reported lost tracking"] if lost else []
     cov = coverage(assoc, gt, cfg.max_gap_s, cfg.hole_s)
     n = len(assoc)
-    empty = Metrics(len(est), len(gt), n, cfg.align, None, None, None, None, None, None, None, 0.0, cov, lost=lost)
+    gt_pos = assoc.gt_poses[:, :3]
+    path = float(np.linalg.norm(np.diff(gt_pos, axis=0), axis=1).sum())
+    identity = _rms(np.linalg.norm(gt_pos - gt_pos.mean(axis=0), axis=1)) if n else None
+    empty = Metrics(len(est), len(gt), n, cfg.align, None, None, None, None, None, None, None, path, cov, lost=lost,
+                    identity_ate_m=identity)
     try:
         alignment = Alignment.fit(assoc.est_poses[:, :3], assoc.gt_poses[:, :3], cfg.align)
     except DegenerateAlignmentError as exc:
@@ -349,14 +364,12 @@ def evaluate(est: Trajectory, gt: Trajectory, config: EvalConfig | None = None, 
         metrics = _with_verdict(empty, cfg, reasons)
         return Evaluation(metrics, assoc, Alignment.identity(), aligned, np.full(n, np.nan))
     aligned_poses = alignment.apply_poses(assoc.est_poses) if n else assoc.est_poses
-    gt_pos = assoc.gt_poses[:, :3]
     err = np.linalg.norm(aligned_poses[:, :3] - gt_pos, axis=1)
     if n == 0:
         reasons.append("no estimated pose matches the ground truth")
         return Evaluation(_with_verdict(empty, cfg, reasons), assoc, alignment, Trajectory(assoc.t, aligned_poses), err)
     r_err = quat_to_matrix(assoc.gt_poses[:, 3:]).swapaxes(1, 2) @ quat_to_matrix(aligned_poses[:, 3:])
     rot = np.degrees(rotation_angle(r_err))
-    path = float(np.linalg.norm(np.diff(gt_pos, axis=0), axis=1).sum())
     rpe: dict[str, RPEStats] = {}
     for k in cfg.rpe_deltas_frames:
         i, j = pairs_by_frames(n, int(k))
@@ -382,6 +395,7 @@ def evaluate(est: Trajectory, gt: Trajectory, config: EvalConfig | None = None, 
         coverage=cov,
         rpe=rpe,
         lost=lost,
+        identity_ate_m=identity,
     )
     return Evaluation(_with_verdict(metrics, cfg, reasons), assoc, alignment, Trajectory(assoc.t, aligned_poses), err)
 
@@ -420,6 +434,10 @@ def format_metrics(m: Metrics) -> str:
         ("MPE", "n/a" if m.mpe_pct_per_m is None else f"{m.mpe_pct_per_m:.3f} %/m "
          f"(ground-truth path {m.gt_path_length_m:.2f} m)"),
     ]
+    if m.ate_path_pct is not None:
+        rows.insert(4, ("ATE/path", f"{m.ate_path_pct:.2f} % of the ground-truth path"))
+    if m.identity_ate_m is not None:
+        rows.append(("baseline", f"the identity pose for every grid has ATE {cm(m.identity_ate_m)}"))
     for key, r in m.rpe.items():
         value = "no pairs" if r.n_pairs == 0 else (
             f"{cm(r.trans_rmse_m)} / {r.rot_rmse_deg:.3f} deg RMSE over {r.n_pairs} pairs")

@@ -377,14 +377,37 @@ def _detect(data: dict) -> str:
     return "unknown"
 
 
-def load_calibration(path: str | Path, camera: int | None = None) -> Calibration:
+def _is_ecd_calib(text: str) -> bool:
+    """A bare list of 4, 8 or 9 numbers: the Event Camera Dataset's ``calib.txt``."""
+    tokens = text.split()
+    try:
+        [float(v) for v in tokens]
+    except ValueError:
+        return False
+    return len(tokens) in (4, 8, 9)
+
+
+def load_calibration(path: str | Path, camera: int | None = None,
+                     resolution: tuple[int, int] | None = None) -> Calibration:
     """Read a calibration file of any supported layout, detected from its content.
 
     Layouts: Kalibr camchain YAML (``camera`` picks ``cam<camera>``, default cam0), Basalt JSON
-    (``camera`` required when the file holds several cameras), OpenCV / ROS YAML and eventvo's own
-    YAML / JSON (single camera: ``camera`` must be None or 0).
+    (``camera`` required when the file holds several cameras), OpenCV / ROS YAML, eventvo's own
+    YAML / JSON, and the Event Camera Dataset's ``calib.txt`` (single camera: ``camera`` must be
+    None or 0).
+
+    Args:
+        resolution: (width, height) of the sensor, px: needed only by ``calib.txt``, which does
+            not store it (pass the events' sensor size).
     """
     path = Path(path)
+    if _is_ecd_calib(read_text(path, "calibration")):
+        if camera not in (None, 0):
+            raise InputError(path, f"the file holds a single camera; camera {camera} does not exist")
+        if resolution is None:
+            raise InputError(path, "an Event Camera Dataset calib.txt holds no resolution; give the sensor size "
+                                   "(the events' width and height)")
+        return read_ecd_calib(path, *resolution)
     data = _read_document(path)
     kind = _detect(data)
     if kind == "kalibr":

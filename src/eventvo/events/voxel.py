@@ -24,14 +24,22 @@ from collections.abc import Callable
 import numba
 import numpy as np
 import torch
+from llvmlite import ir
+from numba.core import cgutils, types
+from numba.extending import intrinsic
 
 from .container import EventArray
 
 
 @numba.njit(nogil=True, cache=True)
 def _is_sorted(t):
-    for i in range(1, len(t)):
-        if t[i] < t[i - 1]:
+    # A block at a time: a loop without an early exit vectorises (about 5x faster on 5 M events).
+    n = len(t)
+    for start in range(1, n, 4096):
+        decreasing = False
+        for i in range(start, min(start + 4096, n)):
+            decreasing |= t[i] < t[i - 1]
+        if decreasing:
             return False
     return True
 
@@ -88,26 +96,56 @@ def _accumulate_int(x, y, t, p, t0, scale, duration, bins, height, width, out):
                 out[j + u_hw] += np.float32(pol * (1.0 - abs((ft + 1.0) - tn)))
 
 
+@intrinsic
+def _prefetch_for_write(typingctx, array, index):
+    """Hint the CPU to bring ``array[index]`` into its caches for writing (``llvm.prefetch``).
+
+    A hint only: it never faults and never changes a value.
+    """
+    if not (isinstance(array, types.Array) and array.ndim == 1 and isinstance(index, types.Integer)):
+        return None
+
+    def codegen(context, builder, signature, args):
+        array_type = signature.args[0]
+        array_struct = context.make_array(array_type)(context, builder, args[0])
+        pointer = cgutils.get_item_pointer(context, builder, array_type, array_struct, [args[1]])
+        i8p, i32 = ir.IntType(8).as_pointer(), ir.IntType(32)
+        fn_type = ir.FunctionType(ir.VoidType(), [i8p, i32, i32, i32])
+        fn = cgutils.get_or_insert_function(builder.module, fn_type, "llvm.prefetch.p0i8")
+        # (address, write, locality 3 = keep in all cache levels, data cache)
+        builder.call(fn, [builder.bitcast(pointer, i8p), i32(1), i32(3), i32(1)])
+        return context.get_dummy_value()
+
+    return types.void(array, index), codegen
+
+
+#: Events per block of the float kernel: the block's weights (8 x 1024 float32) and indices stay in cache.
+_BLOCK = 1024
+#: How many events ahead the float kernel prefetches the voxels it will add to.
+_AHEAD = 32
+
+
 @numba.njit(nogil=True, cache=True)
-def _accumulate_float(x, y, t, p, t0, scale, duration, bins, height, width, out):
-    """Float coordinates: the 8 trilinear corners of each event, weights as the reference computes them."""
-    # Unsigned indices: numba then skips its negative-index wrap-around on every store.
-    u_hw = np.uint64(height * width)
-    u_w = np.uint64(width)
-    one = np.uint64(1)
-    x_hi = np.float64(width - 1)
-    y_hi = np.float64(height - 1)
-    t_hi = np.float64(bins - 1)
-    for i in range(len(t)):
+def _block_weights(x, y, t, p, start, m, t0, scale, duration, b, interior_bin, width, height, weights, index, interior):
+    """Trilinear weights of events ``start .. start + m - 1``, all in time bin ``b``, as the reference computes them.
+
+    Writes ``weights[c, e]`` (float32, corner ``c = 4 * dy + 2 * dx + dt`` of event ``start + e``),
+    ``index[e]`` (flat voxel of its corner (floor x, floor y, b)) and ``interior[e]`` (all 8 corners
+    in the grid; needs ``interior_bin``, i.e. b + 1 < bins). Branch-free, so that LLVM vectorises it;
+    the weights of non-interior events are not used.
+    """
+    x_in = np.float64(width - 2)
+    y_in = np.float64(height - 2)
+    w = np.float64(width)
+    base = np.float64(b) * np.float64(height * width)
+    ft = np.float64(b)
+    for e in range(m):
+        i = start + e
         xf = np.float64(x[i])
         yf = np.float64(y[i])
         fx = np.floor(xf)
         fy = np.floor(yf)
-        # Also rejects NaN coordinates.
-        if not (fx >= -1.0 and fx <= x_hi and fy >= -1.0 and fy <= y_hi):
-            continue
         tn = _time(t[i], t0, scale, duration)
-        ft = np.floor(tn)
         pol = 1.0 if p[i] > 0 else -1.0
         # Same operations in the same order as the reference: ((pol * wx) * wy) * wt.
         px0 = pol * (1.0 - abs(fx - xf))
@@ -116,37 +154,105 @@ def _accumulate_float(x, y, t, p, t0, scale, duration, bins, height, width, out)
         wy1 = 1.0 - abs((fy + 1.0) - yf)
         wt0 = 1.0 - abs(ft - tn)
         wt1 = 1.0 - abs((ft + 1.0) - tn)
-        if fx >= 0.0 and fx + 1.0 <= x_hi and fy >= 0.0 and fy + 1.0 <= y_hi and ft + 1.0 <= t_hi:
-            j = np.uint64(ft) * u_hw + np.uint64(fy) * u_w + np.uint64(fx)
-            w00 = px0 * wy0
-            w01 = px0 * wy1
-            w10 = px1 * wy0
-            w11 = px1 * wy1
-            out[j] += np.float32(w00 * wt0)
-            out[j + u_hw] += np.float32(w00 * wt1)
-            out[j + u_w] += np.float32(w01 * wt0)
-            out[j + u_w + u_hw] += np.float32(w01 * wt1)
-            out[j + one] += np.float32(w10 * wt0)
-            out[j + one + u_hw] += np.float32(w10 * wt1)
-            out[j + one + u_w] += np.float32(w11 * wt0)
-            out[j + one + u_w + u_hw] += np.float32(w11 * wt1)
+        w00 = px0 * wy0
+        w10 = px1 * wy0
+        w01 = px0 * wy1
+        w11 = px1 * wy1
+        weights[0, e] = np.float32(w00 * wt0)
+        weights[1, e] = np.float32(w00 * wt1)
+        weights[2, e] = np.float32(w10 * wt0)
+        weights[3, e] = np.float32(w10 * wt1)
+        weights[4, e] = np.float32(w01 * wt0)
+        weights[5, e] = np.float32(w01 * wt1)
+        weights[6, e] = np.float32(w11 * wt0)
+        weights[7, e] = np.float32(w11 * wt1)
+        # Also false for NaN coordinates.
+        inside = interior_bin & (fx >= 0.0) & (fx <= x_in) & (fy >= 0.0) & (fy <= y_in)
+        interior[e] = inside
+        # A valid voxel for every event (the prefetch reads it), exact in float64.
+        index[e] = np.uint64(base + (fy * w + fx if inside else 0.0))
+
+
+@numba.njit(nogil=True, cache=True)
+def _splat_clipped(x, y, t, p, i, t0, scale, duration, b, bins, height, width, out):
+    """Event ``i`` of time bin ``b`` with corners outside the grid: add the corners inside it."""
+    xf = np.float64(x[i])
+    yf = np.float64(y[i])
+    fx = np.floor(xf)
+    fy = np.floor(yf)
+    x_hi = np.float64(width - 1)
+    y_hi = np.float64(height - 1)
+    if not (fx >= -1.0 and fx <= x_hi and fy >= -1.0 and fy <= y_hi):
+        return
+    tn = _time(t[i], t0, scale, duration)
+    ft = np.float64(b)
+    pol = 1.0 if p[i] > 0 else -1.0
+    wx = (pol * (1.0 - abs(fx - xf)), pol * (1.0 - abs((fx + 1.0) - xf)))
+    wy = (1.0 - abs(fy - yf), 1.0 - abs((fy + 1.0) - yf))
+    wt = (1.0 - abs(ft - tn), 1.0 - abs((ft + 1.0) - tn))
+    for dx in range(2):
+        cx = fx + dx
+        if not (cx >= 0.0 and cx <= x_hi):
             continue
-        for dx in range(2):
-            cx = fx + dx
-            if not (cx >= 0.0 and cx <= x_hi):
+        for dy in range(2):
+            cy = fy + dy
+            if not (cy >= 0.0 and cy <= y_hi):
                 continue
-            pwx = px0 if dx == 0 else px1
-            for dy in range(2):
-                cy = fy + dy
-                if not (cy >= 0.0 and cy <= y_hi):
+            wxy = wx[dx] * wy[dy]
+            for dt in range(min(2, bins - b)):
+                j = np.uint64((b + dt) * height * width) + np.uint64(cy) * np.uint64(width) + np.uint64(cx)
+                out[j] += np.float32(wxy * wt[dt])
+
+
+@numba.njit(nogil=True, cache=True, inline="always")
+def _prefetch_corners(out, j, u_w, u_hw):
+    _prefetch_for_write(out, j)
+    _prefetch_for_write(out, j + u_w)
+    _prefetch_for_write(out, j + u_hw)
+    _prefetch_for_write(out, j + u_hw + u_w)
+
+
+@numba.njit(nogil=True, cache=True)
+def _accumulate_float(x, y, t, p, t0, scale, duration, bins, height, width, out):
+    """Float coordinates: the 8 trilinear corners of each event, weights as the reference computes them.
+
+    Time bin by time bin (``_bin_starts``) and ``_BLOCK`` events at a time: the block's weights
+    and voxel indices first (vectorised, :func:`_block_weights`), then the adds, in event order,
+    prefetching the voxels of the event ``_AHEAD`` places later so that the cache misses of
+    scattered events overlap instead of stalling one after the other. The grid is the same, bit for
+    bit, as adding each event's corners in event order.
+    """
+    # Unsigned indices: numba then skips its negative-index wrap-around on every store.
+    u_hw = np.uint64(height * width)
+    u_w = np.uint64(width)
+    one = np.uint64(1)
+    weights = np.empty((8, _BLOCK), np.float32)
+    index = np.empty(_BLOCK, np.uint64)
+    interior = np.empty(_BLOCK, np.bool_)
+    starts = _bin_starts(t, t0, scale, duration, bins)
+    for b in range(bins):
+        for start in range(starts[b], starts[b + 1], _BLOCK):
+            m = min(_BLOCK, starts[b + 1] - start)
+            _block_weights(
+                x, y, t, p, start, m, t0, scale, duration, b, b + 1 < bins, width, height, weights, index, interior
+            )
+            for e in range(min(_AHEAD, m)):
+                _prefetch_corners(out, index[e], u_w, u_hw)
+            for e in range(m):
+                if e + _AHEAD < m:
+                    _prefetch_corners(out, index[e + _AHEAD], u_w, u_hw)
+                if not interior[e]:
+                    _splat_clipped(x, y, t, p, start + e, t0, scale, duration, b, bins, height, width, out)
                     continue
-                wxy = pwx * (wy0 if dy == 0 else wy1)
-                for dt in range(2):
-                    ct = ft + dt
-                    if not (ct <= t_hi):
-                        continue
-                    j = np.uint64(ct) * u_hw + np.uint64(cy) * u_w + np.uint64(cx)
-                    out[j] += np.float32(wxy * (wt0 if dt == 0 else wt1))
+                j = index[e]
+                out[j] += weights[0, e]
+                out[j + u_hw] += weights[1, e]
+                out[j + one] += weights[2, e]
+                out[j + one + u_hw] += weights[3, e]
+                out[j + u_w] += weights[4, e]
+                out[j + u_w + u_hw] += weights[5, e]
+                out[j + u_w + one] += weights[6, e]
+                out[j + u_w + one + u_hw] += weights[7, e]
 
 
 def voxel_grid(

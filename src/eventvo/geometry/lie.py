@@ -31,9 +31,10 @@ def _small_angle_sq(dtype: torch.dtype) -> float:
 
 def _cross(a: Tensor, b: Tensor) -> Tensor:
     """Cross product of broadcastable (..., 3) tensors."""
-    a0, a1, a2 = a.unbind(-1)
-    b0, b1, b2 = b.unbind(-1)
-    return torch.stack([a1 * b2 - a2 * b1, a2 * b0 - a0 * b2, a0 * b1 - a1 * b0], dim=-1)
+    # One kernel instead of a dozen elementwise ops: tracking calls this ~65 times per grid on
+    # small tensors, where the per-op overhead is the cost.
+    a, b = torch.broadcast_tensors(a, b)
+    return torch.linalg.cross(a, b, dim=-1)
 
 
 def _dot(a: Tensor, b: Tensor) -> Tensor:

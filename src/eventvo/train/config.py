@@ -155,8 +155,10 @@ class LossConfig:
         score_alpha: alpha of the score loss's inverted weight 1 - alpha ln(w) (DEVO: 0.5).
         pose_from_iteration: the pose loss applies from this iteration on (2).
         max_scale: bound of the scale aligning the predicted trajectory to the ground truth.
-        structure_only_steps: for the first this many steps (training from scratch only) the
-            poses are held at the ground truth and BA optimises depths only (1000).
+        structure_only_steps: for the first this many steps of a run the poses are held at the
+            ground truth and BA optimises depths only (1000). It applies to runs started from a
+            checkpoint (``run.init``) too: a network that does not track yet needs it there as well;
+            set it to 0 to fine-tune weights that already track (the official checkpoint).
     """
 
     flow_weight: float = 0.1

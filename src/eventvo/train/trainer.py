@@ -174,9 +174,9 @@ class Trainer:
 
     def structure_only(self, step: int | None = None) -> bool:
         """Whether step ``step`` (default: the current one) holds the poses at the ground truth
-        (the first steps of a run from scratch)."""
+        (the first ``loss.structure_only_steps`` steps of the run)."""
         step = self.step if step is None else step
-        return self.config.run.init is None and step < self.config.loss.structure_only_steps
+        return step < self.config.loss.structure_only_steps
 
     def save(self, path: str | Path | None = None, metrics: dict[str, float] | None = None) -> Path:
         """Write a checkpoint of the current state (default: ``checkpoints/step_<step>.pt``)."""

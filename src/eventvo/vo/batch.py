@@ -60,13 +60,17 @@ class RunResult:
         return self.stats.grids / self.wall_s if self.wall_s > 0 else float("inf")
 
 
-def camera_of(recording: Recording, calib: str | Path | None = None, intrinsics: str | None = None) -> Calibration:
-    """The calibration to use: ``calib`` file, else ``intrinsics`` (``"fx,fy,cx,cy"``), else the input's."""
+def camera_of(recording: Recording, calib: str | Path | None = None, intrinsics: str | None = None,
+              camera: int | None = None) -> Calibration:
+    """The calibration to use: ``calib`` file (its camera ``camera`` when it holds several), else
+    ``intrinsics`` (``"fx,fy,cx,cy"``), else the input's."""
     ev = recording.events
     if calib is not None and intrinsics is not None:
         raise ConfigError("give either --calib or --intrinsics, not both")
+    if camera is not None and calib is None:
+        raise ConfigError("--camera picks a camera of a --calib file; give --calib as well")
     if calib is not None:
-        cam = load_calibration(calib)
+        cam = load_calibration(calib, camera, resolution=(ev.width, ev.height))
         if (cam.width, cam.height) != (ev.width, ev.height):
             raise InputError(calib, f"calibration is for a {cam.width}x{cam.height} sensor but the events are "
                                     f"{ev.width}x{ev.height}")
@@ -146,6 +150,7 @@ def track_file(
     *,
     calib: str | Path | None = None,
     intrinsics: str | None = None,
+    camera: int | None = None,
     window_ms: float | None = None,
     window_events: int | None = None,
     device: str | torch.device | None = None,
@@ -160,7 +165,7 @@ def track_file(
     Args:
         model: the network or an update source.
         config: tracker settings (default: the paper's).
-        calib, intrinsics: override the input's calibration (see :func:`camera_of`).
+        calib, intrinsics, camera: override the input's calibration (see :func:`camera_of`).
         window_ms, window_events: override the windows (see :func:`make_windows`).
         device, seed: see :class:`Tracker`.
         progress: called with every grid's estimate.
@@ -170,9 +175,9 @@ def track_file(
     recording = source if isinstance(source, Recording) else open_recording(source, **open_options)
     if len(recording.events) == 0:
         raise InputError(recording.source, "holds no events")
-    camera = camera_of(recording, calib, intrinsics)
-    undistorter = undistorter_for(camera)
-    pinhole = undistorter.pinhole if undistorter is not None else camera
+    cam = camera_of(recording, calib, intrinsics, camera)
+    undistorter = undistorter_for(cam)
+    pinhole = undistorter.pinhole if undistorter is not None else cam
     windows, described = make_windows(recording, config, window_ms, window_events)
     if len(windows) == 0:
         raise InputError(recording.source, "no window holds events")

@@ -16,9 +16,11 @@ from ..config import to_dict
 from ..errors import InputError
 from ..sim.sequence import SimConfig, simulate, write_sequence
 
-#: The demo: 6 s of slow hand-held motion (1.4 m of path) in a simulated open scene at the
-#: DAVIS240's resolution; it simulates in ~15 s on one core.
-DEMO_SEQUENCE = SimConfig(preset="slow_handheld", duration_s=6.0, resolution=(240, 180), seed=0)
+#: The demo: 6 s of slow hand-held motion (0.77 m of path) in a simulated scene at the DAVIS240's
+#: resolution; it simulates in ~10 s on one core. Its seed is held out from training (seeds 0-7)
+#: and validation (1000-1001); of seeds 2000-2003 it is the one whose camera starts moving soonest
+#: (23 of 120 grids wait for the motion probe, against 44-84 for the others).
+DEMO_SEQUENCE = SimConfig(preset="slow_handheld", duration_s=6.0, resolution=(240, 180), seed=2002)
 
 
 def cache_dir() -> Path:
