@@ -79,9 +79,12 @@ def read_ecd_calib(path, width: int, height: int) -> Calibration:
     The file has no resolution, so the caller passes the sensor size.
     """
     path = Path(path)
-    text = read_text(path, "calibration").split()
+    return _ecd_from(path, read_text(path, "calibration"), width, height)
+
+
+def _ecd_from(path: Path, text: str, width: int, height: int) -> Calibration:
     try:
-        vals = [float(v) for v in text]
+        vals = [float(v) for v in text.split()]
     except ValueError:
         raise InputError(path, "calibration must be numbers: fx fy cx cy [k1 k2 p1 p2 k3]") from None
     if len(vals) not in (4, 8, 9):
@@ -128,7 +131,11 @@ _OpenCVLoader.add_constructor(
 
 def _read_document(path: Path) -> dict:
     """Parse a JSON or YAML calibration file into a mapping (OpenCV's ``%YAML:1.0`` header tolerated)."""
-    text = read_text(path, "calibration")
+    return _parse_document(path, read_text(path, "calibration"))
+
+
+def _parse_document(path: Path, text: str) -> dict:
+    """:func:`_read_document` of the text ``text`` read from ``path``."""
     try:
         if path.suffix.lower() == ".json" or text.lstrip().startswith("{"):
             data = json.loads(text)
@@ -215,7 +222,11 @@ def read_kalibr(path: str | Path, cam: int = 0) -> Calibration:
     OpenCV's k1 k2 p1 p2), ``equidistant`` (k1..k4) or ``none``.
     """
     path = Path(path)
-    camera = _kalibr_camera(path, _read_document(path), cam)
+    return _kalibr_from(path, _read_document(path), cam)
+
+
+def _kalibr_from(path: Path, data: dict, cam: int) -> Calibration:
+    camera = _kalibr_camera(path, data, cam)
     where = f"cam{cam}"
     model = _key(path, camera, "camera_model", where)
     if model != "pinhole":
@@ -306,7 +317,11 @@ def read_basalt(path: str | Path, cam: int | None = None) -> Calibration:
     ``cam`` may be omitted only for single-camera files.
     """
     path = Path(path)
-    root = _basalt_root(path, _read_document(path))
+    return _basalt_from(path, _read_document(path), cam)
+
+
+def _basalt_from(path: Path, data: dict, cam: int | None) -> Calibration:
+    root = _basalt_root(path, data)
     i = _basalt_index(path, root, cam)
     entry = root["intrinsics"][i]
     where = f"value0.intrinsics[{i}]"
@@ -401,19 +416,20 @@ def load_calibration(path: str | Path, camera: int | None = None,
             not store it (pass the events' sensor size).
     """
     path = Path(path)
-    if _is_ecd_calib(read_text(path, "calibration")):
+    text = read_text(path, "calibration")
+    if _is_ecd_calib(text):
         if camera not in (None, 0):
             raise InputError(path, f"the file holds a single camera; camera {camera} does not exist")
         if resolution is None:
             raise InputError(path, "an Event Camera Dataset calib.txt holds no resolution; give the sensor size "
                                    "(the events' width and height)")
-        return read_ecd_calib(path, *resolution)
-    data = _read_document(path)
+        return _ecd_from(path, text, *resolution)
+    data = _parse_document(path, text)
     kind = _detect(data)
     if kind == "kalibr":
-        return read_kalibr(path, 0 if camera is None else camera)
+        return _kalibr_from(path, data, 0 if camera is None else camera)
     if kind == "basalt":
-        return read_basalt(path, camera)
+        return _basalt_from(path, data, camera)
     if kind == "unknown":
         raise InputError(
             path, "unrecognised calibration layout; expected a Kalibr camchain (cam0: ...), a Basalt JSON "
