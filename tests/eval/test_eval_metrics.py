@@ -106,6 +106,9 @@ def test_mpe_and_ate_on_a_hand_computed_case():
     assert m.ate_path_pct == pytest.approx(1.0)
     # The positions 0..10 m lie around their centroid at 5 m: RMS distance sqrt(mean((k - 5)^2)) = sqrt(10).
     assert m.identity_ate_m == pytest.approx(np.sqrt(10.0))
+    assert m.identity_path_pct == pytest.approx(100 * np.sqrt(10.0) / 10.0)
+    d = m.to_dict()
+    assert (d["ate_path_pct"], d["identity_path_pct"]) == (m.ate_path_pct, m.identity_path_pct)
 
 
 def test_identity_baseline_equals_the_ate_of_a_barely_moving_estimate():

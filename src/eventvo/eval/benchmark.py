@@ -310,18 +310,14 @@ def summarise(sequence: str, records: Sequence[dict[str, Any]]) -> SequenceSumma
     def median(key: str, scale: float) -> float | None:
         return median_with_failures([None if x.get(key) is None else x[key] * scale for x in met], failed)
 
-    def path_pct(key: str) -> list[float | None]:
-        return [100.0 * x[key] / x["gt_path_length_m"] if x.get(key) is not None and x.get("gt_path_length_m")
-                else None for x in met]
-
     ate = median("ate_rmse_m", 100.0)
     seq_failed = sum(failed) * 2 >= len(records)
     reasons = tuple(f"trial {r['trial']}: {r['reason']}" for r in records if r["failed"])
-    identity = [v for v in path_pct("identity_ate_m") if v is not None]
+    identity = [x["identity_path_pct"] for x in met if x.get("identity_path_pct") is not None]
     return SequenceSummary(sequence, len(records), sum(failed), None if seq_failed else ate,
                            None if seq_failed else median("rot_rmse_deg", 1.0),
                            None if seq_failed else median("mpe_pct_per_m", 1.0), seq_failed, reasons,
-                           None if seq_failed else median_with_failures(path_pct("ate_rmse_m"), failed),
+                           None if seq_failed else median("ate_path_pct", 1.0),
                            float(np.median(identity)) if identity else None)
 
 
@@ -414,7 +410,7 @@ def report_markdown(report: dict[str, Any]) -> str:
             cells += ["", "", ""] if p is None else [_cell(p[k], p["failed"]) for k in
                                                     ("ate_cm", "rot_rmse_deg", "mpe_pct_per_m")]
         lines.append("| " + " | ".join(cells) + " |")
-    summary = report.get("summary") or overall_summary(report["sequences"])
+    summary = report["summary"]
     if summary["sequences"]:
         def pct(v: float | None) -> str:
             return FAILED_CELL if v is None else f"{v:.2f} %"

@@ -292,15 +292,24 @@ class Metrics:
     failure_reasons: tuple[str, ...] = ()
     identity_ate_m: float | None = None
 
+    def _path_pct(self, value_m: float | None) -> float | None:
+        if value_m is None or not self.gt_path_length_m > 0:
+            return None
+        return 100.0 * value_m / self.gt_path_length_m
+
     @property
     def ate_path_pct(self) -> float | None:
         """ATE RMSE as a percentage of the ground-truth path length (None if either is missing)."""
-        if self.ate_rmse_m is None or not self.gt_path_length_m > 0:
-            return None
-        return 100.0 * self.ate_rmse_m / self.gt_path_length_m
+        return self._path_pct(self.ate_rmse_m)
+
+    @property
+    def identity_path_pct(self) -> float | None:
+        """``identity_ate_m`` as a percentage of the ground-truth path length (None if either is missing)."""
+        return self._path_pct(self.identity_ate_m)
 
     def to_dict(self) -> dict[str, Any]:
-        """JSON-ready dict (None for figures that could not be computed)."""
+        """JSON-ready dict (None for figures that could not be computed), with the derived
+        ``ate_path_pct`` and ``identity_path_pct``."""
         out: dict[str, Any] = {}
         for name in self.__dataclass_fields__:
             value = getattr(self, name)
@@ -311,6 +320,7 @@ class Metrics:
             elif isinstance(value, float) and not math.isfinite(value):
                 value = None
             out[name] = value
+        out.update(ate_path_pct=self.ate_path_pct, identity_path_pct=self.identity_path_pct)
         return out
 
 
