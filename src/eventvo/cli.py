@@ -375,18 +375,11 @@ def _tracking_setup(args: argparse.Namespace, need_model: bool = True):
     """
     import torch
 
+    from .device import resolve_device
     from .errors import ConfigError
     from .vo import VOConfig, default_config_name, load_model, load_vo_config
 
-    name = args.device
-    if name == "auto":
-        name = "cuda" if torch.cuda.is_available() else "cpu"
-    try:
-        device = torch.device(name)
-    except RuntimeError:
-        raise ConfigError(f"--device: unknown device {args.device!r}; use auto, cpu, cuda or cuda:K") from None
-    if device.type == "cuda" and not torch.cuda.is_available():
-        raise ConfigError(f"--device {args.device}: CUDA is not available here")
+    device = resolve_device(args.device, "--device")
     if args.threads < 1:
         raise ConfigError(f"--threads must be >= 1, got {args.threads}")
     torch.set_num_threads(args.threads)

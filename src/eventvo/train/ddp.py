@@ -19,7 +19,7 @@ import torch
 import torch.distributed as dist
 from torch import nn
 
-from ..errors import ConfigError
+from ..device import resolve_device
 
 
 @dataclass(frozen=True)
@@ -47,28 +47,12 @@ class DistContext:
         return self.world > 1
 
 
-def resolve_device(spec: str, local_rank: int = 0) -> torch.device:
-    """``auto`` -> ``cuda:<local_rank>`` when CUDA is available, else ``cpu``; ``cuda`` -> ``cuda:<local_rank>``."""
-    if spec == "auto":
-        spec = "cuda" if torch.cuda.is_available() else "cpu"
-    try:
-        device = torch.device(spec)
-    except RuntimeError:
-        raise ConfigError(f"run.device: unknown device {spec!r}; use auto, cpu, cuda or cuda:K") from None
-    if device.type == "cuda":
-        if not torch.cuda.is_available():
-            raise ConfigError(f"run.device is {spec!r} but CUDA is not available; use cpu or auto")
-        if device.index is None:
-            device = torch.device("cuda", local_rank)
-    return device
-
-
 def init_distributed(device: str = "auto", *, rank: int | None = None, world: int | None = None,
                      local_rank: int | None = None, init_method: str | None = None) -> DistContext:
     """Join the process group of a multi-process run (or describe a single process).
 
     Args:
-        device: device spec (see :func:`resolve_device`).
+        device: device spec (see :func:`eventvo.device.resolve_device`).
         rank, world, local_rank: this process's place; default the torchrun environment
             (``RANK``, ``WORLD_SIZE``, ``LOCAL_RANK``), else a single process.
         init_method: rendezvous URL (default ``env://``, torchrun's).
@@ -76,7 +60,7 @@ def init_distributed(device: str = "auto", *, rank: int | None = None, world: in
     world = int(os.environ.get("WORLD_SIZE", "1")) if world is None else world
     rank = int(os.environ.get("RANK", "0")) if rank is None else rank
     local_rank = int(os.environ.get("LOCAL_RANK", str(rank))) if local_rank is None else local_rank
-    dev = resolve_device(device, local_rank)
+    dev = resolve_device(device, "run.device", local_rank)
     if world > 1 and not dist.is_initialized():
         if dev.type == "cuda":
             torch.cuda.set_device(dev)
@@ -115,4 +99,4 @@ def shutdown(ctx: DistContext) -> None:
         dist.destroy_process_group()
 
 
-__all__ = ["DistContext", "barrier", "init_distributed", "mean_over_processes", "resolve_device", "shutdown", "wrap"]
+__all__ = ["DistContext", "barrier", "init_distributed", "mean_over_processes", "shutdown", "wrap"]
