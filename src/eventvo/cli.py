@@ -352,15 +352,19 @@ def _cmd_train(args: argparse.Namespace) -> int:
     return 0
 
 
-def _add_tracking_options(p: argparse.ArgumentParser) -> None:
-    """Options shared by ``run`` and ``demo``: the network, the tracker settings, where to run."""
+def _add_network_options(p: argparse.ArgumentParser, config_help: str) -> None:
+    """``--weights``, ``--config`` and ``--device``, as :func:`_tracking_setup` reads them."""
     p.add_argument("--weights", metavar="CKPT",
                    help="network checkpoint: an eventvo checkpoint or the official DEVO file (default: the bundled "
                         "compact network)")
-    p.add_argument("--config", metavar="SPEC",
-                   help="VO settings: a preset (paper, rpg, mvsec, uzh-fpv, eds, cpu-fast) or a YAML file "
-                        "(default: cpu-fast for the compact network, paper for the paper's)")
+    p.add_argument("--config", metavar="SPEC", help=config_help)
     p.add_argument("--device", default="auto", help="auto (default: CUDA when available), cpu, cuda, cuda:K")
+
+
+def _add_tracking_options(p: argparse.ArgumentParser) -> None:
+    """Options shared by ``run`` and ``demo``: the network, the tracker settings, where to run."""
+    _add_network_options(p, "VO settings: a preset (paper, rpg, mvsec, uzh-fpv, eds, cpu-fast) or a YAML file "
+                            "(default: cpu-fast for the compact network, paper for the paper's)")
     p.add_argument("--seed", type=int, default=0, help="seed of the patch sampling (same seed, same trajectory)")
     p.add_argument("--threads", type=int, default=1, metavar="N",
                    help="CPU threads of torch (default 1: the per-grid operations are too small to gain from more, "
@@ -569,14 +573,9 @@ def _add_benchmark(p: argparse.ArgumentParser) -> None:
     p.add_argument("--root", metavar="PATH", help="the dataset's root folder, as downloaded")
     p.add_argument("--sequences", nargs="+", metavar="SEQ", help="sequences to run (default: every one under --root)")
     p.add_argument("--trials", type=int, default=5, help="trials per sequence, trial k with seed k (default 5)")
-    p.add_argument("--weights", metavar="CKPT",
-                   help="network checkpoint: an eventvo checkpoint or the official DEVO file (default: the bundled "
-                        "compact network)")
-    p.add_argument("--config", metavar="SPEC",
-                   help="VO settings: a preset or a YAML file (default: cpu-fast for the compact network, paper for "
-                        "the paper's); each dataset's keyframe threshold and hot-voxel filter apply on top")
+    _add_network_options(p, "VO settings: a preset or a YAML file (default: cpu-fast for the compact network, paper "
+                            "for the paper's); each dataset's keyframe threshold and hot-voxel filter apply on top")
     p.add_argument("--out", default="eventvo-benchmark", metavar="DIR", help="output folder (default ./eventvo-benchmark)")
-    p.add_argument("--device", default="auto", help="auto (default: CUDA when available), cpu, cuda, cuda:K")
     p.add_argument("--shard", default="0/1", metavar="I/N",
                    help="run only part I of N of the (sequence, trial) items; combine the parts with --merge")
     p.add_argument("--jobs", type=int, default=1, metavar="J", help="trials run in parallel processes (default 1)")

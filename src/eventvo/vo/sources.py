@@ -114,7 +114,8 @@ class NetworkSource(UpdateSource):
     context features of its patches, live in ring buffers of ``capacity`` slots.
 
     Args:
-        model: the network (its device is used as is).
+        model: the network (its device is used as is; its convolution weights are made channels-last
+            in place, which changes no value).
         sampling: patch-selection method (None: the network's inference default).
         mixed_precision: fp16 autocast on CUDA (the paper's inference); ignored on CPU.
     """
