@@ -79,3 +79,54 @@ def test_bf16_autocast_runs_on_cpu(batch):
     out = _run(model, batch)
     assert out.iterations[-1].coords.dtype == torch.float32
     assert torch.isfinite(out.iterations[-1].coords).all()
+
+
+def test_direct_mode_connects_each_patch_to_the_frames_within_the_gap(batch):
+    m, frames, gap = 8, 6, 2
+    model = _model(m, revisions="direct")
+    out = _run(model, batch)
+    # per patch of frame i: the frames j with |i - j| <= 2 (itself included)
+    targets = sum(min(frames - 1, i + gap) - max(0, i - gap) + 1 for i in range(frames))
+    assert out.edges == m * targets
+    assert len(out.iterations) == 6
+    last = out.iterations[-1]
+    assert last.coords.shape[1] == m * (targets - frames)  # the flow loss skips the self edges
+    assert last.poses.shape[1] == 1  # one pose: no pose loss
+    assert out.score is not None and torch.isfinite(out.score.error).all()
+
+
+def test_direct_mode_revisions_move_the_reprojections(batch):
+    """The k-th iteration's coordinates are the starting ones plus the sum of k revisions, and
+    with zero revisions they stay at the start, which lies between the patch's own pixels and the
+    ground truth (noise 0)."""
+    model = _model(revisions="direct", direct_noise=0.0, iterations=3)
+    with torch.no_grad():
+        model.network.update.d[1].weight.zero_()
+        model.network.update.d[1].bias.zero_()
+        out = _run(model, batch)
+    first = out.iterations[0]
+    for it in out.iterations[1:]:
+        torch.testing.assert_close(it.coords, first.coords)
+    err = (first.coords - first.coords_gt).norm(dim=-1)[first.valid]
+    assert err.max() > 0.05  # not started at the truth
+    with torch.no_grad():
+        model.network.update.d[1].bias.fill_(0.25)
+        moved = _run(model, batch)
+    step = moved.iterations[2].coords - moved.iterations[1].coords
+    torch.testing.assert_close(step, torch.full_like(step, 0.25))
+
+
+def test_direct_mode_learns_on_one_batch(batch):
+    """The correspondence objective is learnable: 40 AdamW steps on one clip reduce the flow loss."""
+    from eventvo.train import LossConfig, devo_loss
+
+    model = _model(revisions="direct", iterations=4)
+    opt = torch.optim.AdamW(model.network.parameters(), lr=2e-3)
+    losses = []
+    for _ in range(40):
+        loss = devo_loss(_run(model, batch, seed=3), LossConfig(score_weight=0.0))
+        opt.zero_grad()
+        loss.total.backward()
+        opt.step()
+        losses.append(loss.metrics["flow"])
+    assert sum(losses[-5:]) / 5 < 0.6 * sum(losses[:5]) / 5, losses

@@ -123,6 +123,13 @@ class UnrollConfig:
         ba_pose_damping: constant added to the pose block's diagonal (10 in training).
         edge_drop_prob: probability, when a frame is added, of removing the edges of frame n - 4
             (DEVO's simulation of keyframe removal).
+        revisions: ``ba`` (the paper: the update operator's revisions go through bundle
+            adjustment) or ``direct`` (correspondence pre-training: every patch is connected to
+            the frames within ``loss.flow_max_gap`` of its own, each edge's reprojection starts
+            between its own pixel and the true one and moves by the predicted revision itself,
+            RAFT-style; no poses, no BA, no frame joins; see docs/design.md, "Training").
+        direct_noise: standard deviation (1/4-resolution px) of the Gaussian noise added to the
+            starting reprojections of the ``direct`` mode.
     """
 
     iterations: int = 18
@@ -132,8 +139,14 @@ class UnrollConfig:
     ba_lambda: float = 1e-4
     ba_pose_damping: float = 10.0
     edge_drop_prob: float = 0.1
+    revisions: str = "ba"
+    direct_noise: float = 0.5
 
     def __post_init__(self) -> None:
+        if self.revisions not in ("ba", "direct"):
+            raise ConfigError(f"unroll.revisions must be 'ba' or 'direct', got {self.revisions!r}")
+        if self.direct_noise < 0:
+            raise ConfigError(f"unroll.direct_noise must be >= 0, got {self.direct_noise}")
         if self.iterations < 1 or self.ba_iterations < 1:
             raise ConfigError("unroll.iterations and unroll.ba_iterations must be >= 1")
         if self.init_frames < 2:
@@ -276,7 +289,7 @@ class TrainConfig:
     run: RunConfig = field(default_factory=RunConfig)
 
     def __post_init__(self) -> None:
-        if self.unroll.init_frames > self.data.frames:
+        if self.unroll.revisions == "ba" and self.unroll.init_frames > self.data.frames:
             raise ConfigError(
                 f"unroll.init_frames ({self.unroll.init_frames}) cannot exceed data.frames ({self.data.frames})"
             )

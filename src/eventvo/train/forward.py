@@ -98,6 +98,26 @@ class UnrollOutput(NamedTuple):
     edges: int
 
 
+class _Features(NamedTuple):
+    """The network's features of B clips of N grids with M patches each (M_total = N * M).
+
+    Attributes:
+        gmap: (B, M_total, matching_dim, P, P) patch matching features.
+        imap: (B, M_total, context_dim) context features.
+        levels: the correlation pyramid, per level (B, N, h_l, w_l, matching_dim).
+        patches: (B, M_total, 3, P, P) patch pixels (1/4 resolution) with ground-truth inverse depth.
+        scores: (B, M_total) differentiable patch scores, or None.
+        score_map: (B, N, hs, ws) detached score maps, or None.
+    """
+
+    gmap: Tensor
+    imap: Tensor
+    levels: list[Tensor]
+    patches: Tensor
+    scores: Tensor | None
+    score_map: Tensor | None
+
+
 def _meshgrid(a: Tensor, b: Tensor) -> tuple[Tensor, Tensor]:
     """All pairs (a_i, b_j), a outermost: two (len(a) * len(b),) tensors."""
     x, y = torch.meshgrid(a, b, indexing="ij")
@@ -151,23 +171,19 @@ class UnrolledDEVO(nn.Module):
         Returns:
             :class:`UnrollOutput`.
         """
+        feats = self._features(voxels, disps, generator)
+        if self.config.revisions == "direct":
+            return self._forward_direct(feats, poses, intrinsics, generator)
         cfg = self.config
         net = self.network
         device = voxels.device
-        b, n_frames, _, height, width = voxels.shape
+        b, n_frames = voxels.shape[:2]
         m = self.patches_per_frame
         p = net.config.patch_size
         c = p // 2
-        h, w = feature_size(height, width)
+        h, w = feature_size(*voxels.shape[-2:])
         intr = intrinsics.float() / FEATURE_STRIDE
-        with self._autocast(device):
-            out = net.patchify(voxels.flatten(0, 1), patches_per_frame=m, generator=generator,
-                               disps=disps[..., ::FEATURE_STRIDE, ::FEATURE_STRIDE].flatten(0, 1))
-            levels = net.pyramid(out.fmap.view(b, n_frames, *out.fmap.shape[1:]))
-        gmap = out.gmap.reshape(b, n_frames * m, *out.gmap.shape[2:])
-        imap = out.imap.reshape(b, n_frames * m, -1)
-        patches_gt = out.patches.reshape(b, n_frames * m, 3, p, p).float()
-        scores = None if out.scores is None else out.scores.float().reshape(b, n_frames * m)
+        gmap, imap, levels, patches_gt, scores = feats.gmap, feats.imap, feats.levels, feats.patches, feats.scores
         dim = imap.shape[-1]
 
         ix = torch.arange(n_frames, device=device).repeat_interleave(m)
@@ -231,10 +247,88 @@ class UnrolledDEVO(nn.Module):
                 score = ScoreTerms(error, weight.detach().float()[:, far].mean(dim=-1), valid_all[:, :, c, c],
                                    kk[far], scores)
 
+        return UnrollOutput(iterations, score, feats.score_map, int(kk.numel()))
+
+    def _features(self, voxels: Tensor, disps: Tensor, generator: torch.Generator | None) -> _Features:
+        """Patchify every grid of the clips (shapes in :class:`_Features`)."""
+        net = self.network
+        b, n_frames, _, height, width = voxels.shape
+        m = self.patches_per_frame
+        p = net.config.patch_size
+        with self._autocast(voxels.device):
+            out = net.patchify(voxels.flatten(0, 1), patches_per_frame=m, generator=generator,
+                               disps=disps[..., ::FEATURE_STRIDE, ::FEATURE_STRIDE].flatten(0, 1))
+            levels = net.pyramid(out.fmap.view(b, n_frames, *out.fmap.shape[1:]))
         score_map = out.score_map
         if score_map is not None:
             score_map = score_map.detach().float().view(b, n_frames, *score_map.shape[1:])
-        return UnrollOutput(iterations, score, score_map, int(kk.numel()))
+        return _Features(
+            gmap=out.gmap.reshape(b, n_frames * m, *out.gmap.shape[2:]),
+            imap=out.imap.reshape(b, n_frames * m, -1),
+            levels=levels,
+            patches=out.patches.reshape(b, n_frames * m, 3, p, p).float(),
+            scores=None if out.scores is None else out.scores.float().reshape(b, n_frames * m),
+            score_map=score_map,
+        )
+
+    def _forward_direct(self, feats: _Features, poses: Tensor, intrinsics: Tensor,
+                        generator: torch.Generator | None) -> UnrollOutput:
+        """Correspondence pre-training (``revisions: direct``): the update operator's revisions
+        move the reprojections themselves, with no BA and no poses to estimate.
+
+        Every patch is connected to each frame within ``flow_max_gap`` of its own (itself
+        included). Edge e starts at ``gt + s_e (own - gt) + noise``: ``own`` is the patch's own
+        pixel grid (the reprojection under zero motion, where the tracker starts), ``gt`` the true
+        reprojection, ``s_e ~ U[0, 1)`` and the noise N(0, ``direct_noise``^2) per edge, so the
+        starting errors range from the whole flow (initialisation) to a near-converged estimate
+        (the motion model's prediction, later iterations). Each iteration adds the revision to
+        all P x P pixels of the edge; the coordinates enter each iteration detached, the hidden
+        state does not (as in the BA mode). The iterations' outputs carry one pose per clip, so
+        the pose loss is not applied.
+        """
+        cfg = self.config
+        net = self.network
+        patches_gt = feats.patches
+        b, total = patches_gt.shape[:2]
+        device = patches_gt.device
+        m = self.patches_per_frame
+        n_frames = total // m
+        c = net.config.patch_size // 2
+        intr = intrinsics.float() / FEATURE_STRIDE
+        ix = torch.arange(n_frames, device=device).repeat_interleave(m)
+        kk, jj = _meshgrid(torch.arange(total, device=device), torch.arange(n_frames, device=device))
+        ii = ix[kk]
+        keep = (ii - jj).abs() <= self.flow_max_gap
+        ii, jj, kk = ii[keep], jj[keep], kk[keep]
+        near = ii != jj
+        poses_gt = se3_inverse(poses.float())
+        with torch.no_grad():
+            gt, valid = transform(poses_gt, patches_gt, intr, ii, jj, kk)
+            valid = valid[:, :, c, c] & torch.isfinite(gt).flatten(2).all(dim=-1)
+            own = patches_gt[:, kk, :2].permute(0, 1, 3, 4, 2)
+            blend = torch.rand(b, kk.numel(), 1, 1, 1, device=device, generator=generator)
+            noise = cfg.direct_noise * torch.randn(b, kk.numel(), 1, 1, 2, device=device, generator=generator)
+            start = torch.where(valid[:, :, None, None, None], gt + blend * (own - gt), own)
+            coords = start + noise
+        hidden = torch.zeros(b, kk.numel(), feats.imap.shape[-1], device=device)
+        iterations: list[IterationOutput] = []
+        weight = coords.new_zeros(b, kk.numel(), 2)
+        for _ in range(cfg.iterations):
+            coords = coords.detach()
+            with self._autocast(device):
+                corr = net.correlation(feats.gmap, feats.levels, coords.permute(0, 1, 4, 2, 3), kk, jj)
+                hidden, delta, weight = net.update(hidden, feats.imap[:, kk], corr, ii, jj, kk)
+            hidden = hidden.float()
+            coords = coords + delta.float()[:, :, None, None, :]
+            iterations.append(IterationOutput(coords[:, near], gt[:, near], valid[:, near], poses_gt[:, :1],
+                                              poses_gt[:, :1]))
+        score = None
+        if feats.scores is not None:
+            with torch.no_grad():
+                error = min_pixel_error(coords[:, near], gt[:, near])
+            score = ScoreTerms(error, weight.detach().float()[:, near].mean(dim=-1), valid[:, near], kk[near],
+                               feats.scores)
+        return UnrollOutput(iterations, score, feats.score_map, int(kk.numel()))
 
 
 __all__ = ["FEATURE_STRIDE", "IterationOutput", "ScoreTerms", "UnrollOutput", "UnrolledDEVO", "min_pixel_error"]
