@@ -398,18 +398,13 @@ def _track_with_ground_truth_flow(path, config, device, seed: int):
     """Track a simulated sequence file with its exact flow (:class:`eventvo.vo.OracleSource`)."""
     import time
 
-    import numpy as np
-
-    from .eval.benchmark import track_spec
-    from .eval.datasets import load_sequence
+    from .eval.benchmark import track_ground_truth_flow
     from .sim.sequence import read_sequence
-    from .vo import OracleSource, RunResult
+    from .vo import RunResult
 
     seq = read_sequence(path)
-    source = OracleSource(seq.depth_t, seq.inv_depth(np.arange(len(seq))), seq.depth_poses)
-    spec = load_sequence("simulated", path.parent, path.stem)
     start = time.perf_counter()
-    trajectory, tracker = track_spec(spec, source, config, device, seed)
+    trajectory, tracker = track_ground_truth_flow(path, config, device, seed)
     wall = time.perf_counter() - start
     reports = tuple(f"{r.t_us / 1e6:.6f} s: {r.message}" for r in tracker.reports)
     return RunResult(trajectory, tracker.stats, seq.recording, seq.calibration, "between consecutive depth-map times",

@@ -178,6 +178,20 @@ def track_spec(spec: SequenceSpec, model: DEVONet | UpdateSource, config: VOConf
     return tracker.finish(), tracker
 
 
+def track_ground_truth_flow(path: str | Path, config: VOConfig, device: str | torch.device | None = None,
+                            seed: int = 0) -> tuple[Trajectory, Tracker]:
+    """Track a simulated sequence file (``eventvo simulate``) with its exact flow instead of a
+    network (:class:`eventvo.vo.OracleSource`): the back-end check of the VO engine, which
+    measures the patch graph, BA and keyframing alone."""
+    from ..sim.sequence import read_sequence
+    from ..vo.sources import OracleSource
+
+    path = Path(path)
+    seq = read_sequence(path)
+    source = OracleSource(seq.depth_t, seq.inv_depth(np.arange(len(seq))), seq.depth_poses)
+    return track_spec(load_sequence("simulated", path.parent, path.stem), source, config, device, seed)
+
+
 def run_trial(bench: Benchmark, sequence: str, trial: int, factory: SourceFactory, out: str | Path,
               device: str | torch.device | None = None) -> dict[str, Any]:
     """Run one work item and write its files; a failure is recorded, never raised.
@@ -552,6 +566,7 @@ __all__ = [
     "settings_config",
     "shard_items",
     "summarise",
+    "track_ground_truth_flow",
     "track_spec",
     "write_report",
 ]

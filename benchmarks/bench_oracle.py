@@ -1,0 +1,53 @@
+"""The VO back-end with exact flow (no network) on simulated sequences: ATE and rotation error.
+
+    python benchmarks/bench_oracle.py data/val --config cpu-fast
+    python benchmarks/bench_oracle.py data/val --config paper
+
+Every ``*.h5`` sequence of the folder (``eventvo simulate``) is tracked with
+:class:`eventvo.vo.OracleSource` (the exact reprojection of every patch centre, weight 1) under
+the given VO settings and the simulated dataset's windows, and compared with its ground truth
+(Sim(3) alignment). This measures the patch graph, BA, keyframing and motion model alone: the
+error a perfect network would leave. Reported per sequence: ATE as % of the path, the identity
+baseline in % of the path, R_rmse, frames dropped by the motion probe, frames kept.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import torch
+
+from eventvo.eval import evaluate
+from eventvo.eval.benchmark import track_ground_truth_flow
+from eventvo.eval.datasets import load_sequence
+from eventvo.vo import load_vo_config
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("folder", type=Path, help="folder of simulated .h5 sequences")
+    parser.add_argument("--config", default="cpu-fast", help="VO preset or YAML (default cpu-fast)")
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    config = load_vo_config(args.config)
+    print("| sequence | ATE [% path] | identity [% path] | R_rmse [deg] | dropped | frames | wall [s] |")
+    print("|---|---:|---:|---:|---:|---:|---:|")
+    for path in sorted(args.folder.glob("*.h5")):
+        start = time.perf_counter()
+        trajectory, tracker = track_ground_truth_flow(path, config, "cpu", args.seed)
+        wall = time.perf_counter() - start
+        gt = load_sequence("simulated", path.parent, path.stem).open().groundtruth
+        m = evaluate(trajectory, gt).metrics
+        ate = "--" if m.ate_path_pct is None else f"{m.ate_path_pct:.3f}"
+        ident = "--" if m.identity_path_pct is None else f"{m.identity_path_pct:.2f}"
+        rot = "--" if m.rot_rmse_deg is None else f"{m.rot_rmse_deg:.3f}"
+        s = tracker.stats
+        print(f"| {path.stem} | {ate} | {ident} | {rot} | {s.dropped} | {s.frames} | {wall:.1f} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()
