@@ -150,6 +150,9 @@ class Trainer:
             loaded, _ = load_checkpoint(config.run.init, config=config.model)
             network.load_state_dict(loaded.state_dict())
         self.network = network.to(self.device).train()
+        if config.unroll.revisions == "direct":
+            # Without BA nothing uses the confidences: frozen, so that DDP finds no unused parameter.
+            self.network.update.w.requires_grad_(False)
         self.model = UnrolledDEVO(
             self.network, config.unroll, config.patches_per_frame, flow_max_gap=config.loss.flow_max_gap,
             score_max_gap=config.loss.score_max_gap, autocast_dtype=_precision(config, self.device),
