@@ -18,6 +18,13 @@ def test_yaml_files_equal_presets(name):
     assert load_train_config(CONFIGS / f"train_{name}.yaml") == load_train_config(name)
 
 
+@pytest.mark.parametrize("path", sorted(CONFIGS.glob("train_*.yaml")), ids=lambda p: p.name)
+def test_every_training_yaml_loads(path):
+    """The staged runs' files (pre-training, fine-tuning) stay loadable as the config grows."""
+    cfg = load_train_config(path)
+    assert cfg.unroll.revisions in ("ba", "direct")
+
+
 def test_devo_preset_is_the_papers_training():
     cfg = TrainConfig.preset("devo")
     assert cfg == TrainConfig()

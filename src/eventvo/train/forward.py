@@ -23,6 +23,10 @@ reprojections of the edges with 0 < |i - j| <= ``flow_max_gap``, and the predict
 ground-truth poses of the frames in the graph; after the last iteration also the terms of the
 score loss over the edges with 0 < |i - j| <= ``score_max_gap``.
 
+With ``revisions: direct`` (correspondence pre-training) steps 2-4 are replaced: no poses, no BA,
+each patch connected to the frames within ``flow_max_gap`` of its own, and the revisions added to
+the reprojections themselves (:meth:`UnrolledDEVO._forward_direct`).
+
 Geometry and BA always run in float32; the network runs under bf16 autocast when asked (GPU).
 """
 
@@ -157,7 +161,8 @@ class UnrolledDEVO(nn.Module):
 
     def forward(self, voxels: Tensor, poses: Tensor, disps: Tensor, intrinsics: Tensor, *,
                 structure_only: bool = False, generator: torch.Generator | None = None) -> UnrollOutput:
-        """Unroll the network and BA over a batch of clips.
+        """Unroll the network and BA over a batch of clips (or, with ``revisions: direct``, the
+        network alone; see :meth:`_forward_direct`).
 
         Args:
             voxels: (B, N, bins, H, W) normalised voxel grids.
