@@ -21,7 +21,6 @@ import torch
 
 from eventvo.eval import evaluate
 from eventvo.eval.benchmark import track_ground_truth_flow
-from eventvo.eval.datasets import load_sequence
 from eventvo.vo import load_vo_config
 
 
@@ -38,10 +37,9 @@ def main() -> None:
     print("|---|---:|---:|---:|---:|---:|---:|")
     for path in sorted(args.folder.glob("*.h5")):
         start = time.perf_counter()
-        trajectory, tracker = track_ground_truth_flow(path, config, "cpu", args.seed)
+        trajectory, tracker, seq = track_ground_truth_flow(path, config, "cpu", args.seed)
         wall = time.perf_counter() - start
-        gt = load_sequence("simulated", path.parent, path.stem).open().groundtruth
-        m = evaluate(trajectory, gt).metrics
+        m = evaluate(trajectory, seq.groundtruth).metrics
         ate = "--" if m.ate_path_pct is None else f"{m.ate_path_pct:.3f}"
         ident = "--" if m.identity_path_pct is None else f"{m.identity_path_pct:.2f}"
         rot = "--" if m.rot_rmse_deg is None else f"{m.rot_rmse_deg:.3f}"

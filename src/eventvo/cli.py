@@ -399,12 +399,10 @@ def _track_with_ground_truth_flow(path, config, device, seed: int):
     import time
 
     from .eval.benchmark import track_ground_truth_flow
-    from .sim.sequence import read_sequence
     from .vo import RunResult
 
-    seq = read_sequence(path)
     start = time.perf_counter()
-    trajectory, tracker = track_ground_truth_flow(path, config, device, seed)
+    trajectory, tracker, seq = track_ground_truth_flow(path, config, device, seed)
     wall = time.perf_counter() - start
     reports = tuple(f"{r.t_us / 1e6:.6f} s: {r.message}" for r in tracker.reports)
     return RunResult(trajectory, tracker.stats, seq.recording, seq.calibration, "between consecutive depth-map times",

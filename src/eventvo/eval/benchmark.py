@@ -38,6 +38,7 @@ from ..errors import ConfigError, EventvoError, InputError
 from ..events.filters import remove_hot_voxels
 from ..fileio import atomic_path
 from ..model.network import DEVONet
+from ..sim.sequence import SimSequence, read_sequence
 from ..trajectory import Trajectory, read_tum, write_tum
 from ..vo.batch import undistorter_for, voxel_stream
 from ..vo.config import VOConfig
@@ -179,17 +180,22 @@ def track_spec(spec: SequenceSpec, model: DEVONet | UpdateSource, config: VOConf
 
 
 def track_ground_truth_flow(path: str | Path, config: VOConfig, device: str | torch.device | None = None,
-                            seed: int = 0) -> tuple[Trajectory, Tracker]:
+                            seed: int = 0) -> tuple[Trajectory, Tracker, SimSequence]:
     """Track a simulated sequence file (``eventvo simulate``) with its exact flow instead of a
     network (:class:`eventvo.vo.OracleSource`): the back-end check of the VO engine, which
-    measures the patch graph, BA and keyframing alone."""
-    from ..sim.sequence import read_sequence
+    measures the patch graph, BA and keyframing alone.
+
+    Returns:
+        The trajectory, the tracker (stats, reports) and the sequence as read (recording,
+        calibration, ground truth), so that callers need not read the file again.
+    """
     from ..vo.sources import OracleSource
 
     path = Path(path)
     seq = read_sequence(path)
     source = OracleSource(seq.depth_t, seq.inv_depth(np.arange(len(seq))), seq.depth_poses)
-    return track_spec(load_sequence("simulated", path.parent, path.stem), source, config, device, seed)
+    trajectory, tracker = track_spec(load_sequence("simulated", path.parent, path.stem), source, config, device, seed)
+    return trajectory, tracker, seq
 
 
 def run_trial(bench: Benchmark, sequence: str, trial: int, factory: SourceFactory, out: str | Path,

@@ -317,7 +317,6 @@ class UnrolledDEVO(nn.Module):
             coords = start + noise
         hidden = torch.zeros(b, kk.numel(), feats.imap.shape[-1], device=device)
         iterations: list[IterationOutput] = []
-        weight = coords.new_zeros(b, kk.numel(), 2)
         for _ in range(cfg.iterations):
             coords = coords.detach()
             with self._autocast(device):
