@@ -2,6 +2,7 @@
 
     python benchmarks/bench_oracle.py data/val --config cpu-fast
     python benchmarks/bench_oracle.py data/val --config paper
+    python benchmarks/bench_oracle.py data/val --config cpu-fast --noise 0.5 --outliers 0.1
 
 Every ``*.h5`` sequence of the folder (``eventvo simulate``) is tracked with
 :class:`eventvo.vo.OracleSource` (the exact reprojection of every patch centre, weight 1) under
@@ -9,6 +10,8 @@ the given VO settings and the simulated dataset's windows, and compared with its
 (Sim(3) alignment). This measures the patch graph, BA, keyframing and motion model alone: the
 error a perfect network would leave. Reported per sequence: ATE as % of the path, the identity
 baseline in % of the path, R_rmse, frames dropped by the motion probe, frames kept.
+``--noise`` / ``--outliers`` give every edge a fixed flow error (see OracleSource): how accurate a
+network's flow must be for a given ATE.
 """
 
 from __future__ import annotations
@@ -30,6 +33,8 @@ def main() -> None:
     parser.add_argument("--config", default="cpu-fast", help="VO preset or YAML (default cpu-fast)")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--noise", type=float, default=0.0, help="per-edge flow error std, px at 1/4 resolution")
+    parser.add_argument("--outliers", type=float, default=0.0, help="share of edges with a uniform +-4 px error")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     config = load_vo_config(args.config)
@@ -37,7 +42,8 @@ def main() -> None:
     print("|---|---:|---:|---:|---:|---:|---:|")
     for path in sorted(args.folder.glob("*.h5")):
         start = time.perf_counter()
-        trajectory, tracker, seq = track_ground_truth_flow(path, config, "cpu", args.seed)
+        trajectory, tracker, seq = track_ground_truth_flow(path, config, "cpu", args.seed, noise_px=args.noise,
+                                                          outlier_rate=args.outliers)
         wall = time.perf_counter() - start
         m = evaluate(trajectory, seq.groundtruth).metrics
         ate = "--" if m.ate_path_pct is None else f"{m.ate_path_pct:.3f}"

@@ -1,6 +1,8 @@
 # Stage 0 of the compact network: correspondence pre-training (unroll.revisions: direct, no BA) on
 # clips of 5 grids, 6 updates, 2 clips per step; the paper objective then continues from its last
 # checkpoint (see docs/design.md, "Training: session 3"). Load with eventvo.train.load_train_config(path).
+# Steps 1-2,300 ran without the confidence term (loss.confidence_weight did not exist yet); it is on from step 2,301
+# (docs/design.md, "Training: session 4").
 model:
   bins: 5
   encoder_dim: 8
@@ -64,6 +66,7 @@ loss:
   pose_from_iteration: 2
   max_scale: 10.0
   structure_only_steps: 0
+  confidence_weight: 0.1
 optim:
   steps: 3000
   lr: 0.0005

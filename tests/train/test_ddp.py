@@ -10,7 +10,7 @@ import torch.multiprocessing as mp
 
 from eventvo.config import save_yaml
 from eventvo.model import DEVONet, load_checkpoint
-from eventvo.train import OptimConfig, Trainer, UnrollConfig, init_distributed
+from eventvo.train import LossConfig, OptimConfig, Trainer, UnrollConfig, init_distributed
 
 
 @pytest.mark.slow
@@ -30,22 +30,24 @@ def test_torchrun_two_processes(tiny_data, tmp_path, tiny_config):
     assert meta["trained_steps"] == 2
 
 
-def _worker(rank: int, data: str, out: str, init: str, tiny_config, revisions: str) -> None:
+def _worker(rank: int, data: str, out: str, init: str, tiny_config, revisions: str, confidence: float) -> None:
     torch.set_num_threads(1)
     ctx = init_distributed("cpu", rank=rank, world=2, init_method=init)
     unroll = UnrollConfig(iterations=6, init_frames=4, revisions=revisions)
-    trainer = Trainer(tiny_config(data, out, optim=OptimConfig(steps=2), unroll=unroll), progress=False, context=ctx)
+    config = tiny_config(data, out, optim=OptimConfig(steps=2), unroll=unroll, loss=LossConfig(confidence_weight=confidence))
+    trainer = Trainer(config, progress=False, context=ctx)
     trainer.fit()
     torch.save(trainer.network.state_dict(), os.path.join(out, f"rank{rank}.pt"))
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("revisions", ["ba", "direct"])
-def test_processes_stay_in_sync(tiny_data, tmp_path, tiny_config, revisions):
-    """Both objectives; ``direct`` leaves the confidence head out of the loss (frozen), which DDP
-    would otherwise refuse as an unused parameter."""
+@pytest.mark.parametrize(("revisions", "confidence"), [("ba", 0.0), ("direct", 0.0), ("direct", 0.1)])
+def test_processes_stay_in_sync(tiny_data, tmp_path, tiny_config, revisions, confidence):
+    """Both objectives; ``direct`` without the confidence loss leaves the confidence head out of
+    the loss (frozen), which DDP would otherwise refuse as an unused parameter."""
     init = f"file://{tmp_path / 'rendezvous'}"
-    mp.spawn(_worker, args=(str(tiny_data), str(tmp_path), init, tiny_config, revisions), nprocs=2, join=True)
+    mp.spawn(_worker, args=(str(tiny_data), str(tmp_path), init, tiny_config, revisions, confidence), nprocs=2,
+             join=True)
     a, b = torch.load(tmp_path / "rank0.pt"), torch.load(tmp_path / "rank1.pt")
     # the ranks trained on different clips, and still hold the same, updated weights
     torch.manual_seed(0)

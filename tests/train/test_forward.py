@@ -130,3 +130,31 @@ def test_direct_mode_learns_on_one_batch(batch):
         opt.step()
         losses.append(loss.metrics["flow"])
     assert sum(losses[-5:]) / 5 < 0.6 * sum(losses[:5]) / 5, losses
+
+
+def test_confidence_loss_fits_the_confidences_to_the_residuals(batch):
+    """With the confidence loss alone, 60 steps on one clip give the edges that end far from the
+    truth clearly lower confidences than those that end close, which they did not have before."""
+    from eventvo.train import LossConfig, devo_loss
+
+    model = _model(revisions="direct", iterations=2, direct_noise=2.0)
+    opt = torch.optim.AdamW(model.network.parameters(), lr=2e-3)
+    config = LossConfig(flow_weight=0.0, score_weight=0.0, confidence_weight=1.0)
+
+    def separation(out) -> float:
+        terms = out.confidence[-1]
+        w = terms.weight.detach().mean(dim=-1)[0]
+        r = terms.residual.norm(dim=-1)[0]
+        close, far = r < 1.0, ~(r < 3.0)  # far includes the edges without a valid ground truth (nan)
+        assert close.any() and far.any()
+        return float(w[close].mean() - w[far].mean())
+
+    before = separation(_run(model, batch, seed=3))
+    for _ in range(60):
+        out = _run(model, batch, seed=3)
+        loss = devo_loss(out, config)
+        opt.zero_grad()
+        loss.total.backward()
+        opt.step()
+    assert abs(before) < 0.05
+    assert separation(out) > 0.2

@@ -5,8 +5,10 @@ import pytest
 import torch
 
 from eventvo.geometry.lie import se3_compose, se3_exp, se3_inverse
-from eventvo.train import LossConfig, alignment_scale, devo_loss, flow_loss, pose_errors, score_loss
-from eventvo.train.forward import IterationOutput, ScoreTerms, UnrollOutput
+from eventvo.errors import ConfigError
+from eventvo.train import (LossConfig, TrainConfig, UnrollConfig, alignment_scale, confidence_loss, devo_loss,
+                           flow_loss, pose_errors, score_loss)
+from eventvo.train.forward import ConfidenceTerms, IterationOutput, ScoreTerms, UnrollOutput
 from eventvo.transforms import quat_to_matrix
 
 
@@ -127,3 +129,25 @@ def test_total_loss_weights_and_phases():
     assert structure.total.item() == pytest.approx(4 * 0.1 * flow, rel=1e-5)
     full.total.backward()
     assert all(it.coords.grad is not None for it in its)
+
+
+def test_confidence_loss_is_minimised_by_the_inverse_variance():
+    """0.5 (w r^2 - ln w) per component: over a grid of w its minimum sits at min(1, 1/r^2);
+    invalid residuals (nan) count as MAX_RESIDUAL."""
+    from eventvo.train.losses import MAX_RESIDUAL
+
+    w = torch.linspace(0.005, 0.999, 2000)
+    for r in [0.3, 1.5, 4.0]:
+        terms = ConfidenceTerms(w.view(1, -1, 1), torch.full((1, w.numel(), 1), r))
+        per = 0.5 * (w * r * r - torch.log(w))
+        assert torch.isclose(confidence_loss(terms), per.mean())
+        assert abs(float(w[per.argmin()]) - min(1.0, 1 / r**2)) < 0.01
+    nan = ConfidenceTerms(torch.full((1, 1, 2), 0.5), torch.full((1, 1, 2), float("nan")))
+    big = ConfidenceTerms(torch.full((1, 1, 2), 0.5), torch.full((1, 1, 2), MAX_RESIDUAL))
+    assert torch.equal(confidence_loss(nan), confidence_loss(big))
+
+
+def test_confidence_weight_needs_the_direct_objective():
+    with pytest.raises(ConfigError, match="confidence_weight"):
+        TrainConfig(loss=LossConfig(confidence_weight=0.1))
+    TrainConfig(unroll=UnrollConfig(revisions="direct"), loss=LossConfig(confidence_weight=0.1))

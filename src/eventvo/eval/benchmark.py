@@ -180,10 +180,11 @@ def track_spec(spec: SequenceSpec, model: DEVONet | UpdateSource, config: VOConf
 
 
 def track_ground_truth_flow(path: str | Path, config: VOConfig, device: str | torch.device | None = None,
-                            seed: int = 0) -> tuple[Trajectory, Tracker, SimSequence]:
+                            seed: int = 0, **errors: float) -> tuple[Trajectory, Tracker, SimSequence]:
     """Track a simulated sequence file (``eventvo simulate``) with its exact flow instead of a
     network (:class:`eventvo.vo.OracleSource`): the back-end check of the VO engine, which
-    measures the patch graph, BA and keyframing alone.
+    measures the patch graph, BA and keyframing alone. ``errors`` (``noise_px``,
+    ``outlier_rate``, ``outlier_px``) perturb the flow as the oracle documents.
 
     Returns:
         The trajectory, the tracker (stats, reports) and the sequence as read (recording,
@@ -193,7 +194,7 @@ def track_ground_truth_flow(path: str | Path, config: VOConfig, device: str | to
 
     path = Path(path)
     seq = read_sequence(path)
-    source = OracleSource(seq.depth_t, seq.inv_depth(np.arange(len(seq))), seq.depth_poses)
+    source = OracleSource(seq.depth_t, seq.inv_depth(np.arange(len(seq))), seq.depth_poses, **errors)
     trajectory, tracker = track_spec(load_sequence("simulated", path.parent, path.stem), source, config, device, seed)
     return trajectory, tracker, seq
 

@@ -33,13 +33,14 @@ from .dataset import (
     simulate_training_set,
 )
 from .ddp import DistContext, init_distributed
-from .forward import IterationOutput, ScoreTerms, UnrolledDEVO, UnrollOutput
-from .losses import Losses, alignment_scale, devo_loss, flow_loss, pose_errors, score_loss
+from .forward import ConfidenceTerms, IterationOutput, ScoreTerms, UnrolledDEVO, UnrollOutput
+from .losses import Losses, alignment_scale, confidence_loss, devo_loss, flow_loss, pose_errors, score_loss
 from .trainer import TrainResult, Trainer, latest_checkpoint, validate
 
 __all__ = [
     "AugmentConfig",
     "ClipDataset",
+    "ConfidenceTerms",
     "DataConfig",
     "DistContext",
     "IterationOutput",
@@ -59,6 +60,7 @@ __all__ = [
     "UnrollOutput",
     "UnrolledDEVO",
     "alignment_scale",
+    "confidence_loss",
     "devo_loss",
     "find_sequences",
     "flow_loss",

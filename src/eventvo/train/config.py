@@ -172,6 +172,9 @@ class LossConfig:
             ground truth and BA optimises depths only (1000). It applies to runs started from a
             checkpoint (``run.init``) too: a network that does not track yet needs it there as well;
             set it to 0 to fine-tune weights that already track (the official checkpoint).
+        confidence_weight: weight of the confidence term (not in the paper: 0), which fits the
+            confidences to the revised reprojection errors when ``unroll.revisions`` is
+            ``direct``, where no BA trains them (:func:`eventvo.train.losses.confidence_loss`).
     """
 
     flow_weight: float = 0.1
@@ -183,9 +186,10 @@ class LossConfig:
     pose_from_iteration: int = 2
     max_scale: float = 10.0
     structure_only_steps: int = 1000
+    confidence_weight: float = 0.0
 
     def __post_init__(self) -> None:
-        if min(self.flow_weight, self.pose_weight, self.score_weight) < 0:
+        if min(self.flow_weight, self.pose_weight, self.score_weight, self.confidence_weight) < 0:
             raise ConfigError("loss weights must be >= 0")
         if self.flow_max_gap < 1 or self.score_max_gap < 1:
             raise ConfigError("loss.flow_max_gap and loss.score_max_gap must be >= 1")
@@ -292,6 +296,11 @@ class TrainConfig:
         if self.unroll.revisions == "ba" and self.unroll.init_frames > self.data.frames:
             raise ConfigError(
                 f"unroll.init_frames ({self.unroll.init_frames}) cannot exceed data.frames ({self.data.frames})"
+            )
+        if self.loss.confidence_weight > 0 and self.unroll.revisions != "direct":
+            raise ConfigError(
+                "loss.confidence_weight applies only with unroll.revisions: direct (with BA the pose loss trains "
+                "the confidences); set it to 0"
             )
 
     @property

@@ -86,6 +86,19 @@ class ScoreTerms(NamedTuple):
     scores: Tensor
 
 
+class ConfidenceTerms(NamedTuple):
+    """One iteration's tensors for the confidence loss (``revisions: direct`` only).
+
+    Attributes:
+        weight: (B, E, 2) predicted confidence of each edge's two flow components, differentiable.
+        residual: (B, E, 2) error of the revised patch-centre reprojection against the ground
+            truth (1/4-resolution px), detached; ``nan`` where the ground truth is not valid.
+    """
+
+    weight: Tensor
+    residual: Tensor
+
+
 class UnrollOutput(NamedTuple):
     """Result of :meth:`UnrolledDEVO.forward`.
 
@@ -94,12 +107,15 @@ class UnrollOutput(NamedTuple):
         score: the score-loss terms, or None for a network without score map.
         score_map: (B, N, hs, ws) detached score maps (for logging), or None.
         edges: number of edges in the graph after the last iteration.
+        confidence: one :class:`ConfidenceTerms` per iteration with ``revisions: direct``, empty
+            with BA (where the pose loss trains the confidences through BA).
     """
 
     iterations: list[IterationOutput]
     score: ScoreTerms | None
     score_map: Tensor | None
     edges: int
+    confidence: tuple[ConfidenceTerms, ...] = ()
 
 
 class _Features(NamedTuple):
@@ -289,7 +305,9 @@ class UnrolledDEVO(nn.Module):
         (the motion model's prediction, later iterations). Each iteration adds the revision to
         all P x P pixels of the edge; the coordinates enter each iteration detached, the hidden
         state does not (as in the BA mode). The iterations' outputs carry one pose per clip, so
-        the pose loss is not applied.
+        the pose loss is not applied; instead each iteration's confidences and the residuals of
+        its revised reprojections (self-edges included, as the tracker's BA uses them) are kept for
+        the confidence loss.
         """
         cfg = self.config
         net = self.network
@@ -317,6 +335,7 @@ class UnrolledDEVO(nn.Module):
             coords = start + noise
         hidden = torch.zeros(b, kk.numel(), feats.imap.shape[-1], device=device)
         iterations: list[IterationOutput] = []
+        confidence: list[ConfidenceTerms] = []
         for _ in range(cfg.iterations):
             coords = coords.detach()
             with self._autocast(device):
@@ -326,13 +345,16 @@ class UnrolledDEVO(nn.Module):
             coords = coords + delta.float()[:, :, None, None, :]
             iterations.append(IterationOutput(coords[:, near], gt[:, near], valid[:, near], poses_gt[:, :1],
                                               poses_gt[:, :1]))
+            with torch.no_grad():
+                residual = (coords[:, :, c, c] - gt[:, :, c, c]).masked_fill(~valid[..., None], float("nan"))
+            confidence.append(ConfidenceTerms(weight.float(), residual))
         score = None
         if feats.scores is not None:
             with torch.no_grad():
                 error = min_pixel_error(coords[:, near], gt[:, near])
             score = ScoreTerms(error, weight.detach().float()[:, near].mean(dim=-1), valid[:, near], kk[near],
                                feats.scores)
-        return UnrollOutput(iterations, score, feats.score_map, int(kk.numel()))
+        return UnrollOutput(iterations, score, feats.score_map, int(kk.numel()), tuple(confidence))
 
 
-__all__ = ["FEATURE_STRIDE", "IterationOutput", "ScoreTerms", "UnrollOutput", "UnrolledDEVO", "min_pixel_error"]
+__all__ = ["FEATURE_STRIDE", "ConfidenceTerms", "IterationOutput", "ScoreTerms", "UnrollOutput", "UnrolledDEVO", "min_pixel_error"]

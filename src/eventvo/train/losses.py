@@ -15,6 +15,14 @@
 
 The total is ``sum over iterations of (flow_weight * flow + pose_weight * pose) + score_weight *
 score`` (0.1, 10, 0.05).
+
+* Confidence (not in the paper; correspondence pre-training only, ``loss.confidence_weight``),
+  per iteration: without BA nothing else trains the confidences, so they are fitted as the inverse
+  variance of the revised reprojection's error, by the Gaussian negative log-likelihood
+  ``mean over edges and components of 0.5 (w r^2 - ln w)``, r the detached residual of the patch
+  centre (capped at ``MAX_RESIDUAL``; edges without a valid ground truth count as the cap). Its
+  minimiser is ``w = min(1, 1 / r^2)``: full weight for sub-pixel edges, a Cauchy-like fall-off
+  for the others, which is the weighting BA wants of its residuals.
 """
 
 from __future__ import annotations
@@ -26,12 +34,14 @@ from torch import Tensor
 
 from ..geometry.lie import se3_compose, se3_inverse, se3_log
 from .config import LossConfig
-from .forward import IterationOutput, ScoreTerms, UnrollOutput, min_pixel_error
+from .forward import ConfidenceTerms, IterationOutput, ScoreTerms, UnrollOutput, min_pixel_error
 
 #: Scores (DEVO's value) and BA weights are clamped to at least this before the logarithm.
 MIN_SCORE = 1e-6
 #: Flow errors below this (1/4-resolution px) count as accurate in the ``px1`` metric.
 ACCURATE_PX = 0.25
+#: Residuals of the confidence loss are capped at this (1/4-resolution px); invalid edges count as it.
+MAX_RESIDUAL = 8.0
 
 
 class Losses(NamedTuple):
@@ -40,7 +50,7 @@ class Losses(NamedTuple):
     Attributes:
         total: scalar to back-propagate.
         metrics: float values, keyed ``loss``, ``flow``, ``pose``, ``translation``, ``rotation``,
-            ``score``, ``px1`` (last-iteration values, except ``loss``).
+            ``score``, ``confidence``, ``px1`` (last-iteration values, except ``loss``).
     """
 
     total: Tensor
@@ -112,6 +122,13 @@ def score_loss(terms: ScoreTerms, alpha: float = 0.5) -> Tensor:
     return tracking - torch.log(terms.scores.clamp(min=MIN_SCORE)).mean()
 
 
+def confidence_loss(terms: ConfidenceTerms) -> Tensor:
+    """Gaussian negative log-likelihood of the residuals under the confidences (module docstring)."""
+    r = torch.nan_to_num(terms.residual.abs(), nan=MAX_RESIDUAL).clamp(max=MAX_RESIDUAL)
+    w = terms.weight.clamp(min=MIN_SCORE)
+    return 0.5 * (w * r.square() - torch.log(w)).mean()
+
+
 def devo_loss(output: UnrollOutput, config: LossConfig, structure_only: bool = False) -> Losses:
     """Total loss of an unrolled forward (module docstring) and its metrics."""
     total = output.iterations[0].coords.new_zeros(())
@@ -128,6 +145,11 @@ def devo_loss(output: UnrollOutput, config: LossConfig, structure_only: bool = F
     if output.score is not None:
         score = score_loss(output.score, config.score_alpha)
         total = total + config.score_weight * score
+    confidence = None
+    if config.confidence_weight > 0:
+        for terms in output.confidence:
+            confidence = confidence_loss(terms)
+            total = total + config.confidence_weight * confidence
     metrics = {
         "loss": float(total.detach()),
         "flow": float(flow.detach()),
@@ -138,7 +160,12 @@ def devo_loss(output: UnrollOutput, config: LossConfig, structure_only: bool = F
         metrics.update(translation=float(tr), rotation=float(ro), pose=float(tr + ro))
     if score is not None:
         metrics["score"] = float(score.detach())
+    if confidence is not None:
+        metrics["confidence"] = float(confidence.detach())
     return Losses(total, metrics)
 
 
-__all__ = ["ACCURATE_PX", "MIN_SCORE", "Losses", "alignment_scale", "devo_loss", "flow_loss", "pose_errors", "score_loss"]
+__all__ = [
+    "ACCURATE_PX", "MAX_RESIDUAL", "MIN_SCORE", "Losses", "alignment_scale", "confidence_loss", "devo_loss", "flow_loss",
+    "pose_errors", "score_loss",
+]

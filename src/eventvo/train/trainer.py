@@ -150,8 +150,9 @@ class Trainer:
             loaded, _ = load_checkpoint(config.run.init, config=config.model)
             network.load_state_dict(loaded.state_dict())
         self.network = network.to(self.device).train()
-        if config.unroll.revisions == "direct":
-            # Without BA nothing uses the confidences: frozen, so that DDP finds no unused parameter.
+        if config.unroll.revisions == "direct" and config.loss.confidence_weight == 0:
+            # Without BA or the confidence loss nothing uses the confidences: frozen, so that DDP
+            # finds no unused parameter.
             self.network.update.w.requires_grad_(False)
         self.model = UnrolledDEVO(
             self.network, config.unroll, config.patches_per_frame, flow_max_gap=config.loss.flow_max_gap,
@@ -392,7 +393,7 @@ def _progress(total: int, initial: int):
 
 
 def _write_line(bar, step: int, metrics: dict[str, float]) -> None:
-    shown = ("loss", "flow", "pose", "score", "px1", "steps_per_s")
+    shown = ("loss", "flow", "pose", "score", "confidence", "px1", "steps_per_s")
     text = f"step {step}: " + " ".join(f"{k} {metrics[k]:.4g}" for k in shown if k in metrics)
     if bar is not None:
         bar.write(text)

@@ -196,29 +196,44 @@ class OracleSource(UpdateSource):
     Voxel grids must be stamped exactly at the times of the depth maps (e.g. windows between
     consecutive depth times, stamped at the closing one), and must not be cropped.
 
+    To measure how much flow error the back-end tolerates, the targets can be perturbed the way a
+    network errs: every edge (patch, target frame) gets one fixed offset for its whole life, drawn
+    N(0, ``noise_px``^2) per component, or with probability ``outlier_rate`` uniform in
+    ±``outlier_px`` (weights stay 1: an untrained confidence).
+
     Args:
         stamps_us: (K,) int64 times of the depth maps, µs.
         inv_depth: (K, H, W) inverse z-depth, 1/m (0: no surface).
         poses: (K, 7) camera-to-world poses at ``stamps_us``.
         bins: temporal bins of the voxel grids the tracker is fed.
         patch_size: side P of the patches.
+        noise_px: standard deviation of the per-edge target error, px at 1/4 resolution.
+        outlier_rate: share of edges whose error is an outlier instead.
+        outlier_px: half-width of the outliers' uniform error, px at 1/4 resolution.
     """
 
     hidden_dim = 0
 
-    def __init__(self, stamps_us: np.ndarray, inv_depth: np.ndarray, poses: np.ndarray, bins: int = 5, patch_size: int = 3):
+    def __init__(self, stamps_us: np.ndarray, inv_depth: np.ndarray, poses: np.ndarray, bins: int = 5, patch_size: int = 3,
+                 noise_px: float = 0.0, outlier_rate: float = 0.0, outlier_px: float = 4.0):
         self._index = {int(t): k for k, t in enumerate(np.asarray(stamps_us, np.int64))}
         self._inv_depth = np.asarray(inv_depth, np.float32)
         self._poses = np.asarray(poses, np.float64)
         if self._inv_depth.ndim != 3 or len(self._inv_depth) != len(self._index) or self._poses.shape != (len(self._index), 7):
             raise ValueError("stamps_us (K,), inv_depth (K, H, W) and poses (K, 7) must describe the same K frames")
+        if noise_px < 0 or not 0 <= outlier_rate <= 1 or outlier_px < 0:
+            raise ValueError("noise_px and outlier_px must be >= 0 and outlier_rate in [0, 1]")
         self.bins = bins
         self.patch_size = patch_size
+        self.noise_px = noise_px
+        self.outlier_rate = outlier_rate
+        self.outlier_px = outlier_px
 
     @classmethod
-    def from_simulation(cls, result, bins: int = 5, patch_size: int = 3) -> OracleSource:
-        """From a :class:`eventvo.sim.sequence.SimResult` (its depth maps and their poses)."""
-        return cls(result.depth_t, result.inv_depth, result.depth_poses, bins, patch_size)
+    def from_simulation(cls, result, bins: int = 5, patch_size: int = 3, **errors: float) -> OracleSource:
+        """From a :class:`eventvo.sim.sequence.SimResult` (its depth maps and their poses);
+        ``errors``: ``noise_px``, ``outlier_rate``, ``outlier_px``."""
+        return cls(result.depth_t, result.inv_depth, result.depth_poses, bins, patch_size, **errors)
 
     def reset(self, capacity: int, patches_per_frame: int, intrinsics: Tensor, image_size: tuple[int, int]) -> None:
         if tuple(image_size) != self._inv_depth.shape[1:]:
@@ -232,6 +247,22 @@ class OracleSource(UpdateSource):
         self._centres = np.zeros((capacity, patches_per_frame, 2))
         self._disp = np.zeros((capacity, patches_per_frame))
         self._pose = np.zeros((capacity, 7))
+        self._error = np.zeros((capacity, patches_per_frame, capacity, 2))
+
+    def _draw_errors(self, slot: int, generator: torch.Generator) -> None:
+        """New fixed errors of the edges from and into ``slot`` (its frame is new)."""
+        if self.noise_px == 0 and self.outlier_rate == 0:
+            return
+        cap, m = self._error.shape[:2]
+
+        def draw(shape: tuple[int, ...]) -> np.ndarray:
+            noise = torch.randn(shape, generator=generator, device=generator.device, dtype=torch.float64) * self.noise_px
+            wild = (torch.rand(shape, generator=generator, device=generator.device, dtype=torch.float64) * 2 - 1) * self.outlier_px
+            hit = torch.rand(shape[:-1], generator=generator, device=generator.device) < self.outlier_rate
+            return torch.where(hit[..., None], wild, noise).cpu().numpy()
+
+        self._error[slot] = draw((m, cap, 2))
+        self._error[:, :, slot] = draw((cap, m, 2))
 
     def extract(self, voxel: Tensor, t_us: int, slot: int, generator: torch.Generator) -> Tensor:
         k = self._index.get(int(t_us))
@@ -255,6 +286,7 @@ class OracleSource(UpdateSource):
         px = np.broadcast_to(cx[:, None, None] + steps[None, None, :], (len(sel), 2 * r + 1, 2 * r + 1))
         py = np.broadcast_to(cy[:, None, None] + steps[None, :, None], px.shape)
         patches = np.stack([px, py, np.ones_like(px)], axis=1).astype(np.float32)
+        self._draw_errors(slot, generator)
         return torch.from_numpy(patches).to(voxel.device)
 
     def update(self, hidden: Tensor, coords: Tensor, edges: Edges) -> tuple[Tensor, Tensor, Tensor]:
@@ -272,6 +304,7 @@ class OracleSource(UpdateSource):
         valid = z > 1e-6
         zs = np.where(valid, z, 1.0)
         target = np.stack([fx * cam_j[:, 0] / zs + cx, fy * cam_j[:, 1] / zs + cy], axis=-1)
+        target = target + self._error[src, p, dst]
         c = self.patch_size // 2
         current = coords[:, c, c].double().cpu().numpy()
         delta = np.where(valid[:, None], target - current, 0.0)
