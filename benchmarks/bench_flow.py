@@ -3,8 +3,9 @@ its confidences rank the edges.
 
     python benchmarks/bench_flow.py runs/pretrain/checkpoints/step_00003000.pt data/val
 
-Fixed clips of the held-out sequences (no augmentation, centre crop of the run's size) go
-through the correspondence objective's forward (``unroll.revisions: direct``, see
+Fixed clips of the held-out sequences (no augmentation, centre crop of the run's size; consecutive
+clip frames with a mean flow between ``--flow-min`` and ``--flow-max`` of the width, the same for
+every checkpoint whatever its run trained on) go through the correspondence objective's forward (``unroll.revisions: direct``, see
 :mod:`eventvo.train.forward`) with the same random draws for every checkpoint. Each edge's
 starting error is measured by the same forward with the revision head zeroed. Reported per
 bucket of starting error (1/4-resolution px): edges, median start, median length of the first
@@ -111,6 +112,8 @@ def main() -> None:
     parser.add_argument("data", type=Path, help="folder of held-out simulated sequences")
     parser.add_argument("--clips", type=int, default=12)
     parser.add_argument("--iterations", type=int, default=8, help="updates per clip")
+    parser.add_argument("--flow-min", type=float, default=1 / 64, help="clip frames' flow range, x width")
+    parser.add_argument("--flow-max", type=float, default=1 / 16)
     parser.add_argument("--patches", type=int, default=32, help="patches per grid of the capture-range table")
     parser.add_argument("--threads", type=int, default=1)
     args = parser.parse_args()
@@ -121,7 +124,8 @@ def main() -> None:
     train = from_dict(TrainConfig, meta["train_config"])
     unroll = dataclasses.replace(train.unroll, revisions="direct", iterations=args.iterations)
     augment = AugmentConfig(crop=train.augment.crop, crop_mode="center", scale_prob=0.0, photometric_prob=0.0)
-    dataset = ClipDataset([args.data], train.data, augment, bins=network.config.bins, seed=0, augmentation=False)
+    data = dataclasses.replace(train.data, flow_min=args.flow_min, flow_max=args.flow_max)
+    dataset = ClipDataset([args.data], data, augment, bins=network.config.bins, seed=0, augmentation=False)
     model = UnrolledDEVO(network, unroll, train.patches_per_frame, flow_max_gap=train.loss.flow_max_gap)
     still = copy.deepcopy(model)
     still.network.update.d[1].weight.data.zero_()

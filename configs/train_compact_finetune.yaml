@@ -1,6 +1,7 @@
 # Stage 1 of the compact network: the paper objective (BA unroll, pose phase from the first step) from
-# the correspondence pre-training (configs/train_compact_pretrain.yaml; its latest state is
-# checkpoints/compact_pretrain.pt), flows up to 1/16 of the width (see docs/design.md, "Training: session 3").
+# the correspondence pre-training (stage 0b, configs/train_compact_pretrain2.yaml; its end is
+# checkpoints/compact_pretrain2.pt), flows up to 1/16 of the width (see docs/design.md, "Training: session 3" and
+# "Training: session 4").
 # Load with eventvo.train.load_train_config(path).
 model:
   bins: 5
@@ -86,5 +87,5 @@ run:
   validate_every: 0
   validation_sequences: 2
   vo_config: null
-  init: checkpoints/compact_pretrain.pt
+  init: checkpoints/compact_pretrain2.pt
   tensorboard: true

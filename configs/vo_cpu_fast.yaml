@@ -1,11 +1,11 @@
-# Real-time tracking with the compact network on a 2-core CPU: 16 patches per frame, patch lifetime 4, removal window 6, optimisation window 5 (see docs/design.md, "VO engine").
+# The compact network's CPU setting: 24 patches per frame, patch lifetime 8, removal window 10, optimisation window 8 (see docs/design.md, "VO engine").
 # Written from eventvo.vo.VOConfig.preset('cpu-fast'), the single source of these values;
 # tests/vo/test_vo_config.py checks that the two agree. Use with `eventvo run --config cpu-fast` or
 # `--config configs/vo_cpu_fast.yaml` (a copy of this file may change any field; missing fields keep the paper's defaults).
-patches_per_frame: 16
-removal_window: 6
-optimization_window: 5
-patch_lifetime: 4
+patches_per_frame: 24
+removal_window: 10
+optimization_window: 8
+patch_lifetime: 8
 keyframe_threshold: 15.0
 keyframe_index: 4
 removed_pose: neighbours

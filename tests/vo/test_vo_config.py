@@ -41,7 +41,7 @@ def test_yaml_files_match_the_presets(name):
 def test_presets_are_copies():
     a = VOConfig.preset("cpu-fast")
     a.patches_per_frame = 4
-    assert PRESETS["cpu-fast"].patches_per_frame == 16
+    assert PRESETS["cpu-fast"].patches_per_frame == 24
 
 
 def test_yaml_overrides_fields(tmp_path):

@@ -53,9 +53,9 @@ def test_oracle_flow_recovers_the_trajectory(forward, oracle_run):
     assert tracker.stats.updates > len(forward.stamps)
 
 
-def test_oracle_flow_with_the_cpu_fast_windows(forward):
-    """Windows shorter than the initialisation (optimisation window 5 < 8 frames)."""
-    cfg = VOConfig.preset("cpu-fast")
+def test_oracle_flow_with_windows_shorter_than_the_initialisation(forward):
+    """Optimisation window 5 < 8 initial frames, removal window 6, lifetime 4, 16 patches."""
+    cfg = dataclasses.replace(VOConfig(), patches_per_frame=16, removal_window=6, optimization_window=5, patch_lifetime=4)
     assert cfg.optimization_window < cfg.init_frames
     tracker = Tracker(forward.oracle(), forward.calib, cfg, seed=0)
     traj, _ = run(tracker, forward.stamps, forward.voxels)

@@ -330,30 +330,29 @@ class Trainer:
 
 def validate(network: DEVONet, paths: list[Path], device: torch.device, vo_config: str | None = None,
              seed: int = 0) -> dict[str, float]:
-    """Track simulated sequences with the VO engine and measure the ATE.
-
-    Windows are those of the training frames (events between consecutive depth-map times); the
-    trajectory is Sim(3)-aligned to the ground truth.
+    """Track simulated sequences with the VO engine and measure the ATE, as ``eventvo benchmark
+    --dataset simulated`` does (:func:`eventvo.eval.benchmark.track_spec`: windows between
+    consecutive depth-map times, the dataset's keyframe threshold); the trajectory is
+    Sim(3)-aligned to the ground truth.
 
     Returns:
         ``ate_m`` (mean ATE RMSE, m) and ``mpe_pct`` (mean position error / path length, %) over
         the sequences where an alignment was possible, and ``failed`` (sequences that fail the
         evaluation's failure rule, :mod:`eventvo.eval.metrics`).
     """
+    from ..eval.benchmark import track_spec
+    from ..eval.datasets import load_sequence
     from ..eval.metrics import evaluate
-    from ..events.windows import from_timestamps
-    from ..sim.sequence import read_sequence
-    from ..vo import Tracker, default_config_name, load_vo_config, track_recording
+    from ..vo import default_config_name, load_vo_config
 
     model = copy.deepcopy(network).eval()
     config = load_vo_config(vo_config or default_config_name(model))
     ates, mpes, failed = [], [], 0
     with torch.no_grad():
         for path in paths:
-            seq = read_sequence(path)
-            windows = from_timestamps(seq.events, seq.depth_t, mode="between")
-            tracker = Tracker(model, seq.calibration, config, device=device, seed=seed)
-            metrics = evaluate(track_recording(tracker, seq.recording, windows), seq.groundtruth).metrics
+            spec = load_sequence("simulated", Path(path).parent, Path(path).stem)
+            trajectory, _ = track_spec(spec, model, config, device, seed)
+            metrics = evaluate(trajectory, spec.groundtruth).metrics
             failed += int(metrics.failed)
             if metrics.ate_rmse_m is not None:
                 ates.append(metrics.ate_rmse_m)

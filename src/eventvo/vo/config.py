@@ -162,8 +162,10 @@ _PAPER = VOConfig()
 
 #: Named settings. ``paper``: the paper's default (keyframe threshold 15, used on every dataset
 #: not listed); ``rpg``, ``mvsec``, ``uzh-fpv``: keyframe threshold 5; ``eds``: 25 with windows
-#: half the image interval; ``cpu-fast``: the compact network's real-time setting (16 patches per
-#: frame, windows of 4 / 6 / 5 frames: each update touches ~340 edges instead of ~40,000).
+#: half the image interval; ``cpu-fast``: the compact network's CPU setting (24 patches per frame,
+#: patch lifetime 8, removal window 10, optimisation window 8: a few thousand edges per update
+#: instead of ~40,000, and still tolerant of the flow errors a network makes; see docs/design.md,
+#: "VO engine").
 PRESETS: dict[str, VOConfig] = {
     "paper": _PAPER,
     "rpg": dataclasses.replace(_PAPER, keyframe_threshold=5.0),
@@ -172,10 +174,10 @@ PRESETS: dict[str, VOConfig] = {
     "eds": dataclasses.replace(_PAPER, keyframe_threshold=25.0, window_scale=0.5),
     "cpu-fast": dataclasses.replace(
         _PAPER,
-        patches_per_frame=16,
-        removal_window=6,
-        optimization_window=5,
-        patch_lifetime=4,
+        patches_per_frame=24,
+        removal_window=10,
+        optimization_window=8,
+        patch_lifetime=8,
     ),
 }
 
