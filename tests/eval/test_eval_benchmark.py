@@ -26,7 +26,8 @@ from eventvo.vo import OracleSource, VOConfig
 
 SIMS = [SimConfig(preset="fast_handheld", duration_s=0.6, resolution=(64, 48), seed=s,
                   scene=SceneConfig(kind="room", num_photos=2, num_procedural=2)) for s in (1, 2)]
-CONFIG = dataclasses.replace(VOConfig.preset("cpu-fast"), motion_probe_px=0.0)
+#: Windows sized for these 12-grid, 64x48 sequences (16x12 feature maps), probe off.
+CONFIG = VOConfig(patches_per_frame=16, removal_window=6, optimization_window=5, patch_lifetime=4, motion_probe_px=0.0)
 REPORTS = ("report.md", "report.csv", "report.json")
 
 
