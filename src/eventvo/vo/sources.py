@@ -247,11 +247,13 @@ class OracleSource(UpdateSource):
         self._centres = np.zeros((capacity, patches_per_frame, 2))
         self._disp = np.zeros((capacity, patches_per_frame))
         self._pose = np.zeros((capacity, 7))
-        self._error = np.zeros((capacity, patches_per_frame, capacity, 2))
+        # (source slot, patch, target slot, 2) fixed target errors; None for the exact oracle.
+        perturbed = self.noise_px > 0 or self.outlier_rate > 0
+        self._error = np.zeros((capacity, patches_per_frame, capacity, 2)) if perturbed else None
 
     def _draw_errors(self, slot: int, generator: torch.Generator) -> None:
         """New fixed errors of the edges from and into ``slot`` (its frame is new)."""
-        if self.noise_px == 0 and self.outlier_rate == 0:
+        if self._error is None:
             return
         cap, m = self._error.shape[:2]
 
@@ -304,7 +306,8 @@ class OracleSource(UpdateSource):
         valid = z > 1e-6
         zs = np.where(valid, z, 1.0)
         target = np.stack([fx * cam_j[:, 0] / zs + cx, fy * cam_j[:, 1] / zs + cy], axis=-1)
-        target = target + self._error[src, p, dst]
+        if self._error is not None:
+            target = target + self._error[src, p, dst]
         c = self.patch_size // 2
         current = coords[:, c, c].double().cpu().numpy()
         delta = np.where(valid[:, None], target - current, 0.0)
