@@ -372,6 +372,14 @@ def read_sequence(path: str | Path) -> SimSequence:
     """Open a simulated sequence file (events read now, depth maps on demand)."""
     path = Path(path)
     rec = read_h5(path)
+    depth_t, poses = read_depth_index(path)
+    return SimSequence(path, rec, depth_t, poses)
+
+
+def read_depth_index(path: str | Path) -> tuple[np.ndarray, np.ndarray]:
+    """(K,) int64 depth-map times (µs) and (K, 7) their camera-to-world poses of a simulated
+    sequence file, checked against the depth maps' count (the maps themselves are not read)."""
+    path = Path(path)
     try:
         with h5py.File(path, "r") as f:
             if "depth" not in f or not all(k in f["depth"] for k in ("t", "inv_depth", "poses")):
@@ -385,6 +393,6 @@ def read_sequence(path: str | Path) -> SimSequence:
     if shape[0] != len(depth_t) or len(poses) != len(depth_t):
         raise InputError(path, f"depth group is inconsistent: {len(depth_t)} times, {shape[0]} maps, "
                                f"{len(poses)} poses")
-    return SimSequence(path, rec, depth_t, poses)
+    return depth_t, poses
 
 

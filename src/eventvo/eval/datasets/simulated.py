@@ -16,8 +16,8 @@ from pathlib import Path
 import h5py
 import numpy as np
 
-from ...events.formats.hdf5 import FORMAT_NAME, read_h5
-from ...sim.sequence import read_sequence
+from ...events.formats.hdf5 import FORMAT_NAME, read_h5_header
+from ...sim.sequence import read_depth_index
 from ._base import SequenceSpec, TrackerSettings, WindowRule, check_root, gt_span, lookup, scan
 
 NAME = "simulated"
@@ -54,23 +54,19 @@ def load(root: str | Path, sequence: str) -> SequenceSpec:
     root, path = lookup(root, NAME, sequence, _entries)
     with h5py.File(path, "r") as f:
         has_depth = "depth" in f
-    depth_t = None
-    if has_depth:
-        sim = read_sequence(path)
-        rec, depth_t = sim.recording, sim.depth_t
-    else:
-        rec = read_h5(path)
+    # Only the description is read here; the events are read when the spec is opened.
+    calibration, gt, image_timestamps, simulator = read_h5_header(path)
+    depth_t = read_depth_index(path)[0] if has_depth else None
     frames, source = None, ""
-    if rec.image_timestamps is not None and len(rec.image_timestamps) >= 2:
-        frames, source = rec.image_timestamps, "image_timestamps"
+    if image_timestamps is not None and len(image_timestamps) >= 2:
+        frames, source = image_timestamps, "image_timestamps"
     elif depth_t is not None and len(depth_t) >= 2:
         frames, source = depth_t, "depth/t"
-    gt = rec.groundtruth
     if frames is not None:
         rule = WindowRule("between", np.asarray(frames, np.int64), valid_us=gt_span(gt),
                           description=f"events between consecutive frame times ({source}), stamped at the closing one")
     else:
         rule = WindowRule("fixed", np.zeros(0, np.int64), DEFAULT_WINDOW_US, valid_us=gt_span(gt),
                           description=f"back-to-back windows of {DEFAULT_WINDOW_US / 1e3:g} ms")
-    meta = {"source": str(path), "groundtruth_frame": "event camera (as simulated)", "simulator": rec.metadata}
-    return SequenceSpec(NAME, sequence, path, None, rec.calibration, gt, rec.image_timestamps, rule, SETTINGS, meta)
+    meta = {"source": str(path), "groundtruth_frame": "event camera (as simulated)", "simulator": simulator}
+    return SequenceSpec(NAME, sequence, path, None, calibration, gt, image_timestamps, rule, SETTINGS, meta)

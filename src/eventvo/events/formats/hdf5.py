@@ -221,6 +221,26 @@ def _read_extras(f: h5py.File, path: Path) -> tuple[Calibration | None, Trajecto
     return calib, gt, stamps, meta
 
 
+def _check_version(f: h5py.File, path: Path) -> None:
+    if int(f.attrs.get("format_version", 0)) > FORMAT_VERSION:
+        version = f.attrs["format_version"]
+        raise InputError(path, f"format_version {version} is newer than this eventvo reads ({FORMAT_VERSION})")
+
+
+def read_h5_header(path: str | Path) -> tuple[Calibration | None, Trajectory | None, np.ndarray | None, dict]:
+    """Calibration, ground truth, image stamps and metadata of an eventvo sequence file, without
+    reading its events (what a dataset loader needs to describe the sequence)."""
+    path = Path(path)
+    try:
+        with h5py.File(path, "r") as f:
+            if f.attrs.get("format") != FORMAT_NAME:
+                raise InputError(path, f"not an eventvo sequence file (root attribute format != {FORMAT_NAME!r})")
+            _check_version(f, path)
+            return _read_extras(f, path)
+    except _H5_ERRORS as exc:
+        raise InputError(path, f"cannot read HDF5 file ({error_text(exc)})") from None
+
+
 def read_h5(
     path: str | Path,
     *,
@@ -239,9 +259,8 @@ def read_h5(
     try:
         with h5py.File(path, "r") as f:
             ours = f.attrs.get("format") == FORMAT_NAME
-            if ours and int(f.attrs.get("format_version", 0)) > FORMAT_VERSION:
-                version = f.attrs["format_version"]
-                raise InputError(path, f"format_version {version} is newer than this eventvo reads ({FORMAT_VERSION})")
+            if ours:
+                _check_version(f, path)
             calib, gt, stamps, meta = _read_extras(f, path) if ours else (None, None, None, {})
             kind, obj = _find_events(f, topic, path)
             if kind == "mvsec":
