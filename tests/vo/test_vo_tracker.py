@@ -11,7 +11,7 @@ import torch
 from eventvo import InputError, TrackingError
 from eventvo.eval import evaluate
 from eventvo.events import EventArray, fixed_duration, voxel_grid
-from eventvo.vo import NetworkSource, Tracker, UpdateSource, VOConfig
+from eventvo.vo import NetworkSource, Tracker, UpdateSource, VOConfig, undistorter_for
 from eventvo.vo import tracker as tracker_module
 
 from vo_fixtures import rendered_sequence, tiny_model
@@ -244,6 +244,32 @@ def test_track_events_windows_the_stream_itself(small):
     batch = Tracker(tiny_model(), small.calib, cfg, seed=3)
     for k in range(len(windows)):
         ev = windows.events(events, k)
+        batch.track(int(windows.stamp[k]), voxel_grid(ev.x, ev.y, ev.t, ev.p, ev.height, ev.width))
+    expected = batch.finish()
+    np.testing.assert_array_equal(traj.t, expected.t)
+    np.testing.assert_allclose(traj.poses, expected.poses, atol=1e-6)
+
+
+def test_track_events_of_a_distorted_camera_works_in_the_file_pipelines_pinhole(small):
+    """Streaming raw events of a distorted camera gives the trajectory of the file pipeline:
+    the same alpha-0 pinhole, the same undistorted grids."""
+    rng = np.random.default_rng(1)
+    n = 20000
+    t = np.sort(rng.integers(0, 400_000, n)).astype(np.int64)
+    x = rng.integers(0, small.calib.width, n)
+    y = rng.integers(0, small.calib.height, n)
+    events = EventArray.from_arrays(x, y, t, rng.integers(0, 2, n), small.calib.height, small.calib.width)
+    distorted = dataclasses.replace(small.calib, distortion_model="radtan", distortion=(-0.2, 0.05, 0.0, 0.0))
+    cfg = dataclasses.replace(RANDOM_NET, window_ms=40.0)
+    streamed = Tracker(tiny_model(), distorted, cfg, seed=3)
+    und = undistorter_for(distorted)
+    assert streamed.camera == und.pinhole != distorted
+    streamed.track_events(events)
+    traj = streamed.finish()
+    windows = fixed_duration(events, 40_000)
+    batch = Tracker(tiny_model(), und.pinhole, cfg, seed=3)
+    for k in range(len(windows)):
+        ev = und.undistort(windows.events(events, k), drop_outside=False)[0]
         batch.track(int(windows.stamp[k]), voxel_grid(ev.x, ev.y, ev.t, ev.p, ev.height, ev.width))
     expected = batch.finish()
     np.testing.assert_array_equal(traj.t, expected.t)

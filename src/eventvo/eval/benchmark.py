@@ -40,10 +40,10 @@ from ..fileio import atomic_path
 from ..model.network import DEVONet
 from ..sim.sequence import SimSequence, read_sequence
 from ..trajectory import Trajectory, read_tum, write_tum
-from ..vo.batch import undistorter_for, voxel_stream
+from ..vo.batch import voxel_stream
 from ..vo.config import VOConfig
 from ..vo.sources import UpdateSource
-from ..vo.tracker import Tracker
+from ..vo.tracker import Tracker, undistorter_for
 from . import paper_results
 from .datasets import SequenceSpec, dataset, list_sequences, load_sequence
 from .metrics import EvalConfig, Metrics, evaluate

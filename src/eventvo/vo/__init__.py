@@ -10,14 +10,14 @@
 - :class:`PatchGraph`, :class:`PoseHistory`: the bookkeeping behind the tracker.
 """
 
-from .batch import RunResult, camera_of, make_windows, track_file, track_recording, undistorter_for, voxel_stream
+from .batch import RunResult, camera_of, make_windows, track_file, track_recording, voxel_stream
 from .config import MOTION_MODELS, PRESETS, REMOVED_POSES, VOConfig, load_vo_config
 from .export import BUNDLED_WEIGHTS, default_config_name, load_model, plot_trajectory, write_ply
 from .graph import PatchGraph
 from .history import PoseHistory
 from .motion import predict_pose, relative_pose
 from .sources import Edges, NetworkSource, OracleSource, UpdateSource
-from .tracker import STATUSES, PoseEstimate, Report, Tracker, TrackerStats
+from .tracker import STATUSES, PoseEstimate, Report, Tracker, TrackerStats, undistorter_for
 
 __all__ = [
     "BUNDLED_WEIGHTS",

@@ -21,14 +21,14 @@ from ..errors import ConfigError, InputError
 from ..events.calibration import Calibration, load_calibration, parse_intrinsics
 from ..events.formats import open_recording
 from ..events.recording import Recording
-from ..events.undistort import Undistorter, new_pinhole
+from ..events.undistort import Undistorter
 from ..events.voxel import voxel_grid
 from ..events.windows import Windows, fixed_count, fixed_duration, from_timestamps
 from ..model.network import DEVONet
 from ..trajectory import Trajectory
 from .config import VOConfig
 from .sources import UpdateSource
-from .tracker import PoseEstimate, Tracker, TrackerStats
+from .tracker import PoseEstimate, Tracker, TrackerStats, undistorter_for
 
 
 @dataclass(frozen=True)
@@ -136,13 +136,6 @@ def track_recording(tracker: Tracker, recording: Recording, windows: Windows, un
     return tracker.finish()
 
 
-def undistorter_for(calib: Calibration) -> Undistorter | None:
-    """Undistortion into the pinhole camera the paper's preprocessing chose (alpha 0), or None."""
-    if not calib.is_distorted:
-        return None
-    return Undistorter(calib, new_pinhole(calib, 0.0))
-
-
 def track_file(
     source: str | Path | Recording,
     model: DEVONet | UpdateSource,
@@ -191,4 +184,4 @@ def track_file(
     return RunResult(trajectory, tracker.stats, recording, pinhole, described, wall, tracker.points(), reports)
 
 
-__all__ = ["RunResult", "camera_of", "make_windows", "track_file", "track_recording", "undistorter_for", "voxel_stream"]
+__all__ = ["RunResult", "camera_of", "make_windows", "track_file", "track_recording", "voxel_stream"]

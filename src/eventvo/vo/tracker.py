@@ -36,6 +36,7 @@ from ..ba import bundle_adjust
 from ..errors import InputError, TrackingError
 from ..events.calibration import Calibration
 from ..events.container import EventArray
+from ..events.undistort import Undistorter, new_pinhole
 from ..events.voxel import normalize_voxels, voxel_grid
 from ..geometry.lie import se3_identity, se3_inverse
 from ..model.encoders import feature_size
@@ -120,14 +121,24 @@ class Report:
     message: str
 
 
+def undistorter_for(calib: Calibration) -> Undistorter | None:
+    """Undistortion into the pinhole camera the paper's preprocessing chose (alpha 0), or None."""
+    if not calib.is_distorted:
+        return None
+    return Undistorter(calib, new_pinhole(calib, 0.0))
+
+
 class Tracker:
     """Monocular event-based VO on a stream of voxel grids.
 
     Args:
         model: the network (:class:`~eventvo.model.DEVONet`, used through
             :class:`~eventvo.vo.sources.NetworkSource`) or any :class:`UpdateSource`.
-        calib: pinhole intrinsics of the voxel grids (their size is the calibration's; distortion
-            is only used by :meth:`track_events`, which undistorts raw events).
+        calib: the camera. Without distortion, the intrinsics of the voxel grids (their size is
+            the calibration's). With distortion, the tracker works in the pinhole camera that
+            :func:`undistorter_for` gives (``tracker.camera``), as the file pipeline does:
+            :meth:`track_events` undistorts raw events into it, and grids given to :meth:`track`
+            must have been undistorted into it.
         config: tracker settings (default: the paper's).
         device: where to run (default: the network's device, else CPU).
         seed: seed of the patch sampling and the initial depths: the same seed and input give
@@ -147,10 +158,12 @@ class Tracker:
         self.device = torch.device("cpu" if device is None else device)
         self.source = source
         self.calib = calib
-        self._crop = 1 if (cfg.crop_346 and calib.width == 346) else 0
-        self.image_size = (calib.height, calib.width - 2 * self._crop)
+        self._undistorter = undistorter_for(calib)
+        self.camera = cam = calib if self._undistorter is None else self._undistorter.pinhole
+        self._crop = 1 if (cfg.crop_346 and cam.width == 346) else 0
+        self.image_size = (cam.height, cam.width - 2 * self._crop)
         self.intrinsics = torch.tensor(
-            [calib.fx, calib.fy, calib.cx - self._crop, calib.cy], dtype=torch.float32, device=self.device
+            [cam.fx, cam.fy, cam.cx - self._crop, cam.cy], dtype=torch.float32, device=self.device
         ) / 4.0
         self.bounds = feature_size(*self.image_size)
         self.history = PoseHistory(neighbours=cfg.removed_pose == "neighbours")
@@ -199,7 +212,8 @@ class Tracker:
         :meth:`finish`. Raw events of a distorted camera are undistorted first.
         """
         if self._stream is None:
-            self._stream = _EventWindows(self.calib, int(round(self.config.window_ms * 1000)), self.source.bins)
+            self._stream = _EventWindows(self.calib, self._undistorter, int(round(self.config.window_ms * 1000)),
+                                         self.source.bins)
         return [self.track(t, v) for t, v in self._stream.push(events)]
 
     def finish(self) -> Trajectory:
@@ -250,7 +264,7 @@ class Tracker:
 
     def _prepare(self, voxel: Tensor | np.ndarray) -> Tensor:
         voxel = torch.as_tensor(voxel)
-        want = (self.source.bins, self.calib.height, self.calib.width)
+        want = (self.source.bins, self.camera.height, self.camera.width)
         if tuple(voxel.shape) != want:
             raise InputError(None, f"expected a voxel grid of shape {want} (bins, H, W), got {tuple(voxel.shape)}")
         voxel = voxel.to(self.device, torch.float32)
@@ -442,25 +456,20 @@ class _EventWindows:
     """Cuts a stream of event chunks into back-to-back windows and voxelises them."""
 
     calib: Calibration
+    undistorter: Undistorter | None
     window_us: int
     bins: int
     _pending: list[EventArray] = field(default_factory=list)
     _t0: int | None = None
     _last_t: int | None = None
-    _undistorter: object | None = None
-
-    def _rectify(self, events: EventArray) -> EventArray:
-        if events.is_undistorted or not self.calib.is_distorted:
-            return events
-        if self._undistorter is None:
-            from ..events.undistort import Undistorter
-
-            self._undistorter = Undistorter(self.calib)
-        return self._undistorter.undistort(events, drop_outside=False)[0]
 
     def _voxel(self, events: EventArray) -> Tensor:
-        ev = self._rectify(events)
-        return voxel_grid(ev.x, ev.y, ev.t, ev.p, self.calib.height, self.calib.width, self.bins)
+        cam = self.calib
+        if self.undistorter is not None:
+            cam = self.undistorter.pinhole
+            if not events.is_undistorted:
+                events = self.undistorter.undistort(events, drop_outside=False)[0]
+        return voxel_grid(events.x, events.y, events.t, events.p, cam.height, cam.width, self.bins)
 
     def push(self, events: EventArray) -> list[tuple[int, Tensor]]:
         if (events.width, events.height) != (self.calib.width, self.calib.height):
@@ -502,4 +511,4 @@ def _concat(chunks: list[EventArray]) -> EventArray:
     )
 
 
-__all__ = ["MAX_REPORTS", "PoseEstimate", "Report", "STATUSES", "Tracker", "TrackerStats"]
+__all__ = ["MAX_REPORTS", "PoseEstimate", "Report", "STATUSES", "Tracker", "TrackerStats", "undistorter_for"]
