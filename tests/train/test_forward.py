@@ -116,6 +116,26 @@ def test_direct_mode_revisions_move_the_reprojections(batch):
     torch.testing.assert_close(step, torch.full_like(step, 0.25))
 
 
+def test_direct_mode_far_edges_train_only_the_confidences(batch):
+    """With every edge started far (zero revisions), no edge enters the flow loss, and the
+    confidence residuals are the starting errors: within ±direct_far_px, mostly beyond the noise."""
+    far_px = 12.0
+    model = _model(revisions="direct", direct_noise=0.0, iterations=2, direct_far_rate=1.0, direct_far_px=far_px)
+    with torch.no_grad():
+        model.network.update.d[1].weight.zero_()
+        model.network.update.d[1].bias.zero_()
+        out = _run(model, batch)
+        near = _run(_model(revisions="direct", direct_noise=0.0, iterations=2), batch)
+    assert near.iterations[-1].valid.any()
+    assert not any(it.valid.any() for it in out.iterations)
+    residual = out.confidence[-1].residual
+    ok = torch.isfinite(residual).all(dim=-1)
+    assert ok.any()
+    r = residual[ok]
+    assert r.abs().max() <= far_px + 1e-4
+    assert r.norm(dim=-1).median() > 0.3 * far_px
+
+
 def test_direct_mode_learns_on_one_batch(batch):
     """The correspondence objective is learnable: 40 AdamW steps on one clip reduce the flow loss."""
     from eventvo.train import LossConfig, devo_loss

@@ -63,6 +63,8 @@ def test_yaml_round_trip(tmp_path):
         ({"augment": {"crop": [8, 8]}}, "at least 16 px"),
         ({"augment": {"crop_mode": "corner"}}, "crop_mode"),
         ({"unroll": {"init_frames": 20}}, "cannot exceed data.frames"),
+        ({"unroll": {"direct_far_rate": 0.3}}, "direct_far_rate applies only"),
+        ({"unroll": {"revisions": "direct", "direct_far_rate": 1.5}}, "direct_far_rate must be in"),
         ({"loss": {"pose_weight": -1}}, "weights must be >= 0"),
         ({"optim": {"warmup": 1.5}}, "warmup in"),
         ({"run": {"precision": "fp16"}}, "run.precision"),

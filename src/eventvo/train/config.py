@@ -130,6 +130,11 @@ class UnrollConfig:
             RAFT-style; no poses, no BA, no frame joins; see docs/design.md, "Training").
         direct_noise: standard deviation (1/4-resolution px) of the Gaussian noise added to the
             starting reprojections of the ``direct`` mode.
+        direct_far_rate: share of the ``direct`` mode's edges that start far from the truth instead
+            (the tracker's edges whose reprojection its geometry got wrong): they train only the
+            confidences (to be low), not the flow.
+        direct_far_px: their starting error, uniform in ±``direct_far_px`` per component
+            (1/4-resolution px).
     """
 
     iterations: int = 18
@@ -141,12 +146,19 @@ class UnrollConfig:
     edge_drop_prob: float = 0.1
     revisions: str = "ba"
     direct_noise: float = 0.5
+    direct_far_rate: float = 0.0
+    direct_far_px: float = 24.0
 
     def __post_init__(self) -> None:
         if self.revisions not in ("ba", "direct"):
             raise ConfigError(f"unroll.revisions must be 'ba' or 'direct', got {self.revisions!r}")
         if self.direct_noise < 0:
             raise ConfigError(f"unroll.direct_noise must be >= 0, got {self.direct_noise}")
+        if not 0 <= self.direct_far_rate <= 1 or self.direct_far_px <= 0:
+            raise ConfigError("unroll.direct_far_rate must be in [0, 1] and unroll.direct_far_px > 0, got "
+                              f"{self.direct_far_rate} and {self.direct_far_px}")
+        if self.direct_far_rate > 0 and self.revisions != "direct":
+            raise ConfigError("unroll.direct_far_rate applies only with unroll.revisions: direct; set it to 0")
         if self.iterations < 1 or self.ba_iterations < 1:
             raise ConfigError("unroll.iterations and unroll.ba_iterations must be >= 1")
         if self.init_frames < 2:

@@ -302,7 +302,11 @@ class UnrolledDEVO(nn.Module):
         pixel grid (the reprojection under zero motion, where the tracker starts), ``gt`` the true
         reprojection, ``s_e ~ U[0, 1)`` and the noise N(0, ``direct_noise``^2) per edge, so the
         starting errors range from the whole flow (initialisation) to a near-converged estimate
-        (the motion model's prediction, later iterations). Each iteration adds the revision to
+        (the motion model's prediction, later iterations). A share ``direct_far_rate`` of the edges
+        start instead at ``gt`` plus a uniform error of up to ``direct_far_px`` per component, as
+        the tracker's edges do where its geometry is wrong: beyond the correlation's reach there
+        is nothing to learn for the flow, so they enter only the confidence loss, which teaches the
+        network to give such edges no weight. Each iteration adds the revision to
         all P x P pixels of the edge; the coordinates enter each iteration detached, the hidden
         state does not (as in the BA mode). The iterations' outputs carry one pose per clip, so
         the pose loss is not applied; instead each iteration's confidences and the residuals of
@@ -333,6 +337,12 @@ class UnrolledDEVO(nn.Module):
             noise = cfg.direct_noise * torch.randn(b, kk.numel(), 1, 1, 2, device=device, generator=generator)
             start = torch.where(valid[:, :, None, None, None], gt + blend * (own - gt), own)
             coords = start + noise
+            flow_valid = valid
+            if cfg.direct_far_rate > 0:
+                far = valid & (torch.rand(b, kk.numel(), device=device, generator=generator) < cfg.direct_far_rate)
+                offset = (torch.rand(b, kk.numel(), 1, 1, 2, device=device, generator=generator) * 2 - 1) * cfg.direct_far_px
+                coords = torch.where(far[:, :, None, None, None], gt + offset, coords)
+                flow_valid = valid & ~far
         hidden = torch.zeros(b, kk.numel(), feats.imap.shape[-1], device=device)
         iterations: list[IterationOutput] = []
         confidence: list[ConfidenceTerms] = []
@@ -343,7 +353,7 @@ class UnrolledDEVO(nn.Module):
                 hidden, delta, weight = net.update(hidden, feats.imap[:, kk], corr, ii, jj, kk)
             hidden = hidden.float()
             coords = coords + delta.float()[:, :, None, None, :]
-            iterations.append(IterationOutput(coords[:, near], gt[:, near], valid[:, near], poses_gt[:, :1],
+            iterations.append(IterationOutput(coords[:, near], gt[:, near], flow_valid[:, near], poses_gt[:, :1],
                                               poses_gt[:, :1]))
             with torch.no_grad():
                 residual = (coords[:, :, c, c] - gt[:, :, c, c]).masked_fill(~valid[..., None], float("nan"))
@@ -352,7 +362,7 @@ class UnrolledDEVO(nn.Module):
         if feats.scores is not None:
             with torch.no_grad():
                 error = min_pixel_error(coords[:, near], gt[:, near])
-            score = ScoreTerms(error, weight.detach().float()[:, near].mean(dim=-1), valid[:, near], kk[near],
+            score = ScoreTerms(error, weight.detach().float()[:, near].mean(dim=-1), flow_valid[:, near], kk[near],
                                feats.scores)
         return UnrollOutput(iterations, score, feats.score_map, int(kk.numel()), tuple(confidence))
 

@@ -183,6 +183,29 @@ class NetworkSource(UpdateSource):
         return net[0].float(), delta[0].float(), weight[0].float()
 
 
+def true_reprojection(uv: np.ndarray, inv_depth: np.ndarray, pose_i: np.ndarray, pose_j: np.ndarray,
+                      intrinsics: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Project points seen by camera i into camera j.
+
+    Args:
+        uv: (E, 2) pixels in camera i, px at the intrinsics' resolution.
+        inv_depth: (E,) their inverse z-depth, 1/m (> 0).
+        pose_i, pose_j: (E, 7) camera-to-world poses (t, q xyzw).
+        intrinsics: (4,) fx fy cx cy.
+
+    Returns:
+        (E, 2) pixels in camera j and (E,) bool: the point lies in front of camera j.
+    """
+    fx, fy, cx, cy = intrinsics
+    cam_i = np.stack([(uv[:, 0] - cx) / fx, (uv[:, 1] - cy) / fy, np.ones(len(uv))], axis=-1) / inv_depth[:, None]
+    world = np.einsum("eab,eb->ea", quat_to_matrix(pose_i[:, 3:]), cam_i) + pose_i[:, :3]
+    cam_j = np.einsum("eba,eb->ea", quat_to_matrix(pose_j[:, 3:]), world - pose_j[:, :3])
+    z = cam_j[:, 2]
+    valid = z > 1e-6
+    zs = np.where(valid, z, 1.0)
+    return np.stack([fx * cam_j[:, 0] / zs + cx, fy * cam_j[:, 1] / zs + cy], axis=-1), valid
+
+
 class OracleSource(UpdateSource):
     """Ground-truth flow: the exact reprojection of every patch centre, with weight 1.
 
@@ -295,17 +318,8 @@ class OracleSource(UpdateSource):
         src = edges.src_slot.cpu().numpy()
         dst = edges.dst_slot.cpu().numpy()
         p = edges.patch.cpu().numpy()
-        fx, fy, cx, cy = self._intrinsics
-        uv = self._centres[src, p]
-        d = self._disp[src, p]
-        cam_i = np.stack([(uv[:, 0] - cx) / fx, (uv[:, 1] - cy) / fy, np.ones(len(d))], axis=-1) / d[:, None]
-        pi, pj = self._pose[src], self._pose[dst]
-        world = np.einsum("eab,eb->ea", quat_to_matrix(pi[:, 3:]), cam_i) + pi[:, :3]
-        cam_j = np.einsum("eba,eb->ea", quat_to_matrix(pj[:, 3:]), world - pj[:, :3])
-        z = cam_j[:, 2]
-        valid = z > 1e-6
-        zs = np.where(valid, z, 1.0)
-        target = np.stack([fx * cam_j[:, 0] / zs + cx, fy * cam_j[:, 1] / zs + cy], axis=-1)
+        target, valid = true_reprojection(self._centres[src, p], self._disp[src, p], self._pose[src], self._pose[dst],
+                                          self._intrinsics)
         if self._error is not None:
             target = target + self._error[src, p, dst]
         c = self.patch_size // 2
@@ -316,4 +330,4 @@ class OracleSource(UpdateSource):
         return hidden, torch.from_numpy(delta).float().to(dev), torch.from_numpy(weight).float().to(dev)
 
 
-__all__ = ["Edges", "NetworkSource", "OracleSource", "UpdateSource"]
+__all__ = ["Edges", "NetworkSource", "OracleSource", "UpdateSource", "true_reprojection"]
