@@ -228,13 +228,18 @@ def test_memory_is_bounded_by_the_windows(small):
     assert len(tracker.finish()) == len(voxels)
 
 
-def test_track_events_windows_the_stream_itself(small):
-    rng = np.random.default_rng(0)
-    n = 20000
+def _random_events(calib, n: int, seed: int) -> EventArray:
+    """``n`` uniformly random events over 0.4 s on ``calib``'s sensor."""
+    rng = np.random.default_rng(seed)
     t = np.sort(rng.integers(0, 400_000, n)).astype(np.int64)
-    x = rng.integers(0, small.calib.width, n)
-    y = rng.integers(0, small.calib.height, n)
-    events = EventArray.from_arrays(x, y, t, rng.integers(0, 2, n), small.calib.height, small.calib.width)
+    x = rng.integers(0, calib.width, n)
+    y = rng.integers(0, calib.height, n)
+    return EventArray.from_arrays(x, y, t, rng.integers(0, 2, n), calib.height, calib.width)
+
+
+def test_track_events_windows_the_stream_itself(small):
+    n = 20000
+    events = _random_events(small.calib, n, 0)
     cfg = dataclasses.replace(RANDOM_NET, window_ms=40.0)
     streamed = Tracker(tiny_model(), small.calib, cfg, seed=3)
     for a in range(0, n, 3000):  # chunks that do not align with the windows
@@ -253,12 +258,7 @@ def test_track_events_windows_the_stream_itself(small):
 def test_track_events_of_a_distorted_camera_works_in_the_file_pipelines_pinhole(small):
     """Streaming raw events of a distorted camera gives the trajectory of the file pipeline:
     the same alpha-0 pinhole, the same undistorted grids."""
-    rng = np.random.default_rng(1)
-    n = 20000
-    t = np.sort(rng.integers(0, 400_000, n)).astype(np.int64)
-    x = rng.integers(0, small.calib.width, n)
-    y = rng.integers(0, small.calib.height, n)
-    events = EventArray.from_arrays(x, y, t, rng.integers(0, 2, n), small.calib.height, small.calib.width)
+    events = _random_events(small.calib, 20000, 1)
     distorted = dataclasses.replace(small.calib, distortion_model="radtan", distortion=(-0.2, 0.05, 0.0, 0.0))
     cfg = dataclasses.replace(RANDOM_NET, window_ms=40.0)
     streamed = Tracker(tiny_model(), distorted, cfg, seed=3)
