@@ -11,10 +11,10 @@ depth of its pixel and the true poses (:func:`eventvo.vo.sources.true_reprojecti
 of the tracker's current reprojection (start), of the revised target the network hands to BA
 (final), and the network's confidence. Reprojections are invariant to the gauge and scale of
 the estimate, so these errors compare the network's targets with the truth whatever the
-tracker's own geometry. Reported: per sequence, ATE and the identity baseline (% of the path);
-over all sequences, edges by gap j - i (median start and final error, 90th percentile of the
-final error, share of finals over 2 px, mean confidence), then the mean confidence by final
-error.
+tracker's own geometry. Reported: per sequence, ATE and the identity baseline (% of the path)
+and R_rmse (the measure of the rotation presets, whose paths are a few cm); over all sequences,
+edges by gap j - i (median start and final error, 90th percentile of the final error, share of
+finals over 2 px, mean confidence), then the mean confidence by final error.
 
 ``--gt-confidence PX`` replaces the confidences by 0 for edges whose final error exceeds PX and
 keeps the network's elsewhere: the ATE that a perfect outlier rejection would give the same flows.
@@ -124,8 +124,8 @@ def main() -> None:
         config = dataclasses.replace(config, motion_probe_px=args.probe)
     names = args.sequences or sorted(p.stem for p in args.folder.glob("*.h5"))
     records: list[dict[str, np.ndarray]] = []
-    print("| sequence | ATE [% path] | identity [% path] | failed | dropped | frames |")
-    print("|---|---:|---:|---|---:|---:|")
+    print("| sequence | ATE [% path] | identity [% path] | R_rmse [deg] | failed | dropped | frames |")
+    print("|---|---:|---:|---:|---|---:|---:|")
     ates = []
     for name in names:
         source = ProbedNetwork(network, read_sequence(args.folder / f"{name}.h5"), args.gt_confidence,
@@ -136,7 +136,8 @@ def main() -> None:
         m = evaluate(trajectory, spec.groundtruth, lost=s.reinitializations > 0 or not s.initialized).metrics
         ate = "--" if m.ate_path_pct is None else f"{m.ate_path_pct:.2f}"
         ates.append(float("inf") if m.failed or m.ate_path_pct is None else m.ate_path_pct)
-        print(f"| {name} | {ate} | {m.identity_path_pct:.2f} | {'yes' if m.failed else 'no'} | {s.dropped} | "
+        rot = "--" if m.rot_rmse_deg is None else f"{m.rot_rmse_deg:.2f}"
+        print(f"| {name} | {ate} | {m.identity_path_pct:.2f} | {rot} | {'yes' if m.failed else 'no'} | {s.dropped} | "
               f"{s.frames} |", flush=True)
         records.extend(source.records)
     print(f"\nmedian ATE (failures as infinite): {np.median(ates):.2f} % of the path\n")
