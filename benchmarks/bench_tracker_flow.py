@@ -7,7 +7,8 @@ before and after its update, by edge gap, on simulated sequences; and the trajec
 Each ``*.h5`` sequence of the folder (or those named by ``--sequences``) is tracked by the
 network under the VO preset (default cpu-fast, motion probe ``--probe`` px) with the simulated
 dataset's windows. At every update, every edge's patch centre is reprojected with the true
-depth of its pixel and the true poses (:func:`eventvo.vo.sources.true_reprojection`): the error
+depth of its pixel and the true poses (the exact oracle's revision for the network's patches,
+:meth:`eventvo.vo.OracleSource.observe`): the error
 of the tracker's current reprojection (start), of the revised target the network hands to BA
 (final), and the network's confidence. Reprojections are invariant to the gauge and scale of
 the estimate, so these errors compare the network's targets with the truth whatever the
@@ -36,68 +37,53 @@ from eventvo.eval.datasets import load_sequence
 from eventvo.model import DEVONet, load_checkpoint
 from eventvo.sim.sequence import read_sequence
 from eventvo.vo import NetworkSource, load_vo_config
-from eventvo.vo.sources import Edges, true_reprojection
+from eventvo.vo.sources import Edges, OracleSource
 
 GAPS = (-3, -2, -1, 0, 1, 2, 3, 4, 5)
 FINAL_BUCKETS = (0.0, 0.5, 1.0, 2.0, 4.0, 8.0, 16.0, float("inf"))
 
 
 class ProbedNetwork(NetworkSource):
-    """The network source, recording every edge's errors against the ground truth.
+    """The network source, recording every edge's errors against the exact oracle's revisions
+    for the network's own patches (:meth:`OracleSource.observe`).
 
     Args:
         model: the network.
-        sequence: the simulated sequence (:func:`eventvo.sim.sequence.read_sequence`); grids must
-            be stamped at its depth times.
+        truth: the exact oracle of the sequence (grids must be stamped at its depth times).
         gt_confidence: if set, confidences of edges whose final error exceeds it (px) become 0.
     """
 
-    def __init__(self, model: DEVONet, sequence, gt_confidence: float | None = None, **kw):
+    def __init__(self, model: DEVONet, truth: OracleSource, gt_confidence: float | None = None, **kw):
         super().__init__(model, **kw)
-        self._index = {int(t): k for k, t in enumerate(sequence.depth_t)}
-        self._inv_depth = sequence.inv_depth(np.arange(len(sequence)))
-        self._poses = np.asarray(sequence.depth_poses, np.float64)
+        self.truth = truth
         self.gt_confidence = gt_confidence
         self.records: list[dict[str, np.ndarray]] = []
 
     def reset(self, capacity: int, patches_per_frame: int, intrinsics: Tensor, image_size: tuple[int, int]) -> None:
         super().reset(capacity, patches_per_frame, intrinsics, image_size)
-        self._intrinsics = intrinsics.double().cpu().numpy()
-        self._centres = np.zeros((capacity, patches_per_frame, 2))
-        self._disp = np.zeros((capacity, patches_per_frame))
-        self._pose = np.zeros((capacity, 7))
+        self.truth.reset(capacity, patches_per_frame, intrinsics, image_size)
 
     def extract(self, voxel: Tensor, t_us: int, slot: int, generator: torch.Generator) -> Tensor:
         patches = super().extract(voxel, t_us, slot, generator)
-        k = self._index[int(t_us)]
         c = self.patch_size // 2
-        centres = patches[:, :2, c, c].double().cpu().numpy()
-        depth = self._inv_depth[k]
-        px = np.clip(np.round(4 * centres).astype(np.int64), 0, [depth.shape[1] - 1, depth.shape[0] - 1])
-        self._centres[slot] = centres
-        self._disp[slot] = depth[px[:, 1], px[:, 0]]
-        self._pose[slot] = self._poses[k]
+        self.truth.observe(t_us, slot, patches[:, :2, c, c].double().cpu().numpy(), generator)
         return patches
 
     def update(self, hidden: Tensor, coords: Tensor, edges: Edges) -> tuple[Tensor, Tensor, Tensor]:
         hidden, delta, weight = super().update(hidden, coords, edges)
-        src, dst, p = edges.src_slot.cpu().numpy(), edges.dst_slot.cpu().numpy(), edges.patch.cpu().numpy()
-        disp = self._disp[src, p]
-        seen = disp > 0
-        target, front = true_reprojection(self._centres[src, p], np.where(seen, disp, 1.0), self._pose[src],
-                                          self._pose[dst], self._intrinsics)
-        c = self.patch_size // 2
-        current = coords[:, c, c].double().cpu().numpy()
-        final = np.linalg.norm(current + delta.double().cpu().numpy() - target, axis=-1)
+        # The oracle's revision is the true target minus the current reprojection.
+        _, true_delta, true_weight = self.truth.update(hidden[:, :0], coords, edges)
+        valid = (true_weight[:, 0] > 0).cpu().numpy()
+        final = (delta - true_delta).norm(dim=-1).cpu().numpy()
         self.records.append({
-            "valid": seen & front,
+            "valid": valid,
             "gap": (edges.jj - edges.ii).cpu().numpy(),
-            "start": np.linalg.norm(current - target, axis=-1),
+            "start": true_delta.norm(dim=-1).cpu().numpy(),
             "final": final,
             "weight": weight.mean(dim=-1).cpu().numpy(),
         })
         if self.gt_confidence is not None:
-            bad = torch.from_numpy(~(seen & front) | (final > self.gt_confidence)).to(weight.device)
+            bad = torch.from_numpy(~valid | (final > self.gt_confidence)).to(weight.device)
             weight = weight.masked_fill(bad[:, None], 0.0)
         return hidden, delta, weight
 
@@ -128,8 +114,11 @@ def main() -> None:
     print("|---|---:|---:|---:|---|---:|---:|")
     ates = []
     for name in names:
-        source = ProbedNetwork(network, read_sequence(args.folder / f"{name}.h5"), args.gt_confidence,
-                               sampling=config.sampling, mixed_precision=config.mixed_precision)
+        seq = read_sequence(args.folder / f"{name}.h5")
+        truth = OracleSource(seq.depth_t, seq.inv_depth(np.arange(len(seq))), seq.depth_poses, network.config.bins,
+                             network.config.patch_size)
+        source = ProbedNetwork(network, truth, args.gt_confidence, sampling=config.sampling,
+                               mixed_precision=config.mixed_precision)
         spec = load_sequence("simulated", args.folder, name)
         trajectory, tracker = track_spec(spec, source, config, "cpu", args.seed)
         s = tracker.stats

@@ -66,3 +66,31 @@ def test_a_new_frame_gets_new_errors_and_outliers_stay_in_range(seq):
 def test_invalid_error_settings_are_refused(seq):
     with pytest.raises(ValueError, match="outlier_rate"):
         OracleSource(seq.times, seq.inv_depth, seq.poses, outlier_rate=1.5)
+
+
+def test_observed_patches_get_the_revisions_of_the_oracles_own(seq):
+    """Patches chosen elsewhere and given to observe() get the same true revisions as the
+    oracle's own patches at those centres; a centre that sees no surface gets weight 0."""
+    intr = torch.tensor([seq.calib.fx, seq.calib.fy, seq.calib.cx, seq.calib.cy]) / 4
+    size = (seq.calib.height, seq.calib.width)
+    own = OracleSource(seq.times, seq.inv_depth, seq.poses)
+    own.reset(CAPACITY, PATCHES, intr, size)
+    g = torch.Generator().manual_seed(0)
+    centres = [own.extract(seq.voxels[s], int(seq.times[s + 1]), s, g)[:, :2, 1, 1].double().numpy() for s in range(3)]
+    holed = seq.inv_depth.copy()
+    x, y = (4 * centres[0][0]).astype(int)
+    holed[1, y, x] = 0.0  # slot 0's first patch (depth map 1) sees no surface, and any drawn at its pixel too
+    hole = torch.from_numpy((centres[0] == centres[0][0]).all(axis=-1))
+    for inv_depth, blind in [(seq.inv_depth, False), (holed, True)]:
+        other = OracleSource(seq.times, inv_depth, seq.poses)
+        other.reset(CAPACITY, PATCHES, intr, size)
+        for slot in range(3):
+            other.observe(int(seq.times[slot + 1]), slot, centres[slot], g)
+        edges, coords = _edges(0, 2)
+        _, delta, weight = other.update(torch.zeros(PATCHES, 0), coords, edges)
+        _, own_delta, _ = own.update(torch.zeros(PATCHES, 0), coords, edges)
+        seen = ~hole if blind else torch.ones(PATCHES, dtype=torch.bool)
+        torch.testing.assert_close(delta[seen], own_delta[seen])
+        assert weight[seen].eq(1).all() and weight[~seen].eq(0).all() and delta[~seen].eq(0).all()
+        if not blind:
+            torch.testing.assert_close(_delta(other, 2, 1), _delta(own, 2, 1))

@@ -183,7 +183,7 @@ class NetworkSource(UpdateSource):
         return net[0].float(), delta[0].float(), weight[0].float()
 
 
-def true_reprojection(uv: np.ndarray, inv_depth: np.ndarray, pose_i: np.ndarray, pose_j: np.ndarray,
+def _true_reprojection(uv: np.ndarray, inv_depth: np.ndarray, pose_i: np.ndarray, pose_j: np.ndarray,
                       intrinsics: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Project points seen by camera i into camera j.
 
@@ -214,7 +214,8 @@ class OracleSource(UpdateSource):
     ``(4x, 4y)`` of feature pixel ``(x, y)``, the 1/4 intrinsics' convention) and the true pose of
     its frame; the target of an edge is that point projected with the true pose of the target
     frame, and ``delta`` is the target minus the current reprojection. Edges whose point lies
-    behind the target camera get weight 0.
+    behind the target camera, or whose patch sees no surface (patches given to :meth:`observe`),
+    get weight 0.
 
     Voxel grids must be stamped exactly at the times of the depth maps (e.g. windows between
     consecutive depth times, stamped at the closing one), and must not be cropped.
@@ -289,10 +290,33 @@ class OracleSource(UpdateSource):
         self._error[slot] = draw((m, cap, 2))
         self._error[:, :, slot] = draw((cap, m, 2))
 
-    def extract(self, voxel: Tensor, t_us: int, slot: int, generator: torch.Generator) -> Tensor:
+    def _frame(self, t_us: int) -> int:
         k = self._index.get(int(t_us))
         if k is None:
             raise TrackingError(f"the oracle has no depth map at {t_us} µs: stamp the voxel grids at the depth times")
+        return k
+
+    def observe(self, t_us: int, slot: int, centres: np.ndarray, generator: torch.Generator) -> None:
+        """Remember the ground truth of patches chosen elsewhere (e.g. by a network) in ``slot``,
+        so that :meth:`update` gives their true revisions: the true inverse depth at each centre's
+        pixel (0 where no surface is seen: such patches' edges get weight 0) and the frame's pose.
+
+        Args:
+            t_us: the frame's timestamp, µs (a depth time).
+            slot: the frame's slot.
+            centres: (M, 2) patch centres x, y at feature resolution (1/4), px.
+            generator: source of the per-edge errors (unused by the exact oracle).
+        """
+        k = self._frame(t_us)
+        depth = self._inv_depth[k]
+        px = np.clip(np.rint(4 * np.asarray(centres)).astype(np.int64), 0, [depth.shape[1] - 1, depth.shape[0] - 1])
+        self._centres[slot] = centres
+        self._disp[slot] = depth[px[:, 1], px[:, 0]]
+        self._pose[slot] = self._poses[k]
+        self._draw_errors(slot, generator)
+
+    def extract(self, voxel: Tensor, t_us: int, slot: int, generator: torch.Generator) -> Tensor:
+        k = self._frame(t_us)
         height, width = self._inv_depth.shape[1:]
         h, w = feature_size(height, width)
         r = self.patch_size // 2
@@ -304,22 +328,22 @@ class OracleSource(UpdateSource):
         pick = torch.randint(len(ok), (self._per_frame,), generator=generator, device=generator.device).cpu().numpy()
         sel = ok[pick]
         cx, cy = xs.ravel()[sel], ys.ravel()[sel]
-        self._centres[slot] = np.stack([cx, cy], axis=-1)
-        self._disp[slot] = disp.ravel()[sel]
-        self._pose[slot] = self._poses[k]
+        self.observe(t_us, slot, np.stack([cx, cy], axis=-1).astype(np.float64), generator)
         steps = np.arange(-r, r + 1)
         px = np.broadcast_to(cx[:, None, None] + steps[None, None, :], (len(sel), 2 * r + 1, 2 * r + 1))
         py = np.broadcast_to(cy[:, None, None] + steps[None, :, None], px.shape)
         patches = np.stack([px, py, np.ones_like(px)], axis=1).astype(np.float32)
-        self._draw_errors(slot, generator)
         return torch.from_numpy(patches).to(voxel.device)
 
     def update(self, hidden: Tensor, coords: Tensor, edges: Edges) -> tuple[Tensor, Tensor, Tensor]:
         src = edges.src_slot.cpu().numpy()
         dst = edges.dst_slot.cpu().numpy()
         p = edges.patch.cpu().numpy()
-        target, valid = true_reprojection(self._centres[src, p], self._disp[src, p], self._pose[src], self._pose[dst],
-                                          self._intrinsics)
+        disp = self._disp[src, p]
+        seen = disp > 0
+        target, front = _true_reprojection(self._centres[src, p], np.where(seen, disp, 1.0), self._pose[src],
+                                           self._pose[dst], self._intrinsics)
+        valid = seen & front
         if self._error is not None:
             target = target + self._error[src, p, dst]
         c = self.patch_size // 2
@@ -330,4 +354,4 @@ class OracleSource(UpdateSource):
         return hidden, torch.from_numpy(delta).float().to(dev), torch.from_numpy(weight).float().to(dev)
 
 
-__all__ = ["Edges", "NetworkSource", "OracleSource", "UpdateSource", "true_reprojection"]
+__all__ = ["Edges", "NetworkSource", "OracleSource", "UpdateSource"]
