@@ -120,7 +120,7 @@ def main() -> None:
         source = ProbedNetwork(network, truth, args.gt_confidence, sampling=config.sampling,
                                mixed_precision=config.mixed_precision)
         spec = load_sequence("simulated", args.folder, name)
-        trajectory, tracker = track_spec(spec, source, config, "cpu", args.seed)
+        trajectory, tracker = track_spec(spec, source, config, "cpu", args.seed, recording=spec.adopt(seq.recording))
         s = tracker.stats
         m = evaluate(trajectory, spec.groundtruth, lost=s.reinitializations > 0 or not s.initialized).metrics
         ate = "--" if m.ate_path_pct is None else f"{m.ate_path_pct:.2f}"

@@ -423,6 +423,12 @@ def test_simulated_sequences_are_eventvo_h5_files(tmp_path):
     c = load_sequence("simulated", tmp_path, "seq_c")
     assert c.window_rule.mode == "between" and "depth/t" in c.window_rule.description
     assert np.array_equal(c.windows(events).stamp, [100_000, 200_000])
+    # A stream read elsewhere (the oracle reads the file for its depth maps) is adopted as open() gives it.
+    from eventvo.sim.sequence import read_sequence
+
+    opened, adopted = c.open(), c.adopt(read_sequence(tmp_path / "seq_c.h5").recording)
+    assert np.array_equal(adopted.events.t, opened.events.t) and adopted.calibration == opened.calibration
+    assert adopted.metadata == opened.metadata and poses_close(adopted.groundtruth, opened.groundtruth)
 
 
 def test_registry_and_root_errors(tmp_path):

@@ -4,11 +4,13 @@ import cv2
 import h5py
 import numpy as np
 import pytest
+import torch
 
 from eventvo.errors import ConfigError, InputError
 from eventvo.events.calibration import Calibration
 from eventvo.events.container import EventArray
-from eventvo.events.undistort import Undistorter, new_pinhole, read_rectify_map
+from eventvo.events.undistort import Undistorter, new_pinhole, pinhole_voxel_grid, read_rectify_map
+from eventvo.events.voxel import voxel_grid, voxel_grid_events
 
 RADTAN = Calibration(240, 180, 199.1, 198.6, 132.2, 110.6, "radtan", (-0.368, 0.150, -0.0003, 0.0004, -0.02))
 EQUIDISTANT = Calibration(346, 260, 172.99, 172.98, 163.34, 135.0, "equidistant", (-0.0276, -0.0066, 0.00086, -0.0003))
@@ -164,3 +166,15 @@ def test_new_pinhole_matches_opencv():
     assert new_pinhole(plain) == plain
     with pytest.raises(ConfigError):
         new_pinhole(RADTAN, 1.5)
+
+
+def test_pinhole_voxel_grid_rectifies_raw_events_once():
+    und = Undistorter(RADTAN, new_pinhole(RADTAN, 0.0))
+    raw = _events(RADTAN, 3000)
+    rect = und.undistort(raw, drop_outside=False)[0]
+    expected = voxel_grid(rect.x, rect.y, rect.t, rect.p, und.pinhole.height, und.pinhole.width, 5)
+    assert torch.equal(pinhole_voxel_grid(raw, 5, und), expected)
+    # Events already rectified are binned where they are, not moved a second time.
+    assert torch.equal(pinhole_voxel_grid(rect, 5, und), expected)
+    assert torch.equal(pinhole_voxel_grid(raw, 5), voxel_grid_events(raw, 5))
+    assert not torch.equal(pinhole_voxel_grid(raw, 5), expected)

@@ -36,6 +36,7 @@ import torch
 
 from ..errors import ConfigError, EventvoError, InputError
 from ..events.filters import remove_hot_voxels
+from ..events.recording import Recording
 from ..fileio import atomic_path
 from ..model.network import DEVONet
 from ..sim.sequence import SimSequence, read_sequence
@@ -161,10 +162,12 @@ def settings_config(config: VOConfig, spec: SequenceSpec) -> VOConfig:
 
 
 def track_spec(spec: SequenceSpec, model: DEVONet | UpdateSource, config: VOConfig,
-               device: str | torch.device | None, seed: int) -> tuple[Trajectory, Tracker]:
+               device: str | torch.device | None, seed: int,
+               recording: Recording | None = None) -> tuple[Trajectory, Tracker]:
     """Track one sequence as its dataset prescribes: its windows, its camera (undistorted), its
-    tracker settings and hot-voxel filter."""
-    recording = spec.open()
+    tracker settings and hot-voxel filter. ``recording``: the spec's stream if already read
+    (:meth:`SequenceSpec.adopt`), else it is read here."""
+    recording = spec.open() if recording is None else recording
     if recording.calibration is None:
         raise InputError(spec.events_path, "has no calibration")
     windows = spec.windows(recording.events)
@@ -195,7 +198,8 @@ def track_ground_truth_flow(path: str | Path, config: VOConfig, device: str | to
     path = Path(path)
     seq = read_sequence(path)
     source = OracleSource(seq.depth_t, seq.inv_depth(np.arange(len(seq))), seq.depth_poses, **errors)
-    trajectory, tracker = track_spec(load_sequence("simulated", path.parent, path.stem), source, config, device, seed)
+    spec = load_sequence("simulated", path.parent, path.stem)
+    trajectory, tracker = track_spec(spec, source, config, device, seed, recording=spec.adopt(seq.recording))
     return trajectory, tracker, seq
 
 

@@ -15,10 +15,12 @@ import cv2
 import h5py
 import numba
 import numpy as np
+import torch
 
 from ..errors import ConfigError, InputError
 from .calibration import Calibration
 from .container import EventArray
+from .voxel import voxel_grid, voxel_grid_events
 
 #: Termination of OpenCV's iterative undistortion: its default (5 fixed iterations) leaves
 #: visible errors near the corners of strongly distorted lenses.
@@ -226,6 +228,22 @@ class Undistorter:
             out_x, out_y = out_x[:kept].copy(), out_y[:kept].copy()
             t, p = _compact(t, p, keep, kept)
         return EventArray(out_x, out_y, t, p, self.pinhole.height, self.pinhole.width), n - kept
+
+
+def pinhole_voxel_grid(events: EventArray, bins: int, undistorter: Undistorter | None = None) -> torch.Tensor:
+    """Raw (un-normalised) voxel grid (bins, H, W) of one window in the tracker's pinhole camera.
+
+    With an ``undistorter``, raw events are rectified with ``drop_outside=False`` (the paper's
+    pipeline) and binned on ``undistorter.pinhole``; events that are already rectified (float
+    coordinates, e.g. a file written undistorted) are binned as they are, since rectifying twice
+    would move them again. Without one, the events' own sensor is the camera.
+    """
+    if undistorter is None:
+        return voxel_grid_events(events, bins)
+    if len(events) and not events.is_undistorted:
+        events = undistorter.undistort(events, drop_outside=False)[0]
+    cam = undistorter.pinhole
+    return voxel_grid(events.x, events.y, events.t, events.p, cam.height, cam.width, bins)
 
 
 def _target(calib: Calibration, new: Calibration | Sequence[float] | None) -> Calibration:

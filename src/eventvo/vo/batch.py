@@ -21,8 +21,7 @@ from ..errors import ConfigError, InputError
 from ..events.calibration import Calibration, load_calibration, parse_intrinsics
 from ..events.formats import open_recording
 from ..events.recording import Recording
-from ..events.undistort import Undistorter
-from ..events.voxel import voxel_grid
+from ..events.undistort import Undistorter, pinhole_voxel_grid
 from ..events.windows import Windows, fixed_count, fixed_duration, from_timestamps
 from ..model.network import DEVONet
 from ..trajectory import Trajectory
@@ -117,13 +116,9 @@ def voxel_stream(recording: Recording, windows: Windows, undistorter: Undistorte
                  bins: int) -> Iterator[tuple[int, torch.Tensor]]:
     """(stamp µs, raw voxel grid (bins, H, W)) of every window, in order."""
     ev = recording.events
-    height = undistorter.pinhole.height if undistorter is not None else ev.height
-    width = undistorter.pinhole.width if undistorter is not None else ev.width
     for k in range(len(windows)):
         win = windows.events(ev, k)
-        if undistorter is not None and len(win):
-            win = undistorter.undistort(win, drop_outside=False)[0]
-        yield int(windows.stamp[k]), voxel_grid(win.x, win.y, win.t, win.p, height, width, bins)
+        yield int(windows.stamp[k]), pinhole_voxel_grid(win, bins, undistorter)
 
 
 def track_recording(tracker: Tracker, recording: Recording, windows: Windows, undistorter: Undistorter | None = None,

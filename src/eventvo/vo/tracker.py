@@ -36,8 +36,8 @@ from ..ba import bundle_adjust
 from ..errors import InputError, TrackingError
 from ..events.calibration import Calibration
 from ..events.container import EventArray
-from ..events.undistort import Undistorter, new_pinhole
-from ..events.voxel import normalize_voxels, voxel_grid
+from ..events.undistort import Undistorter, new_pinhole, pinhole_voxel_grid
+from ..events.voxel import normalize_voxels
 from ..geometry.lie import se3_identity, se3_inverse
 from ..model.encoders import feature_size
 from ..model.network import DEVONet
@@ -464,12 +464,7 @@ class _EventWindows:
     _last_t: int | None = None
 
     def _voxel(self, events: EventArray) -> Tensor:
-        cam = self.calib
-        if self.undistorter is not None:
-            cam = self.undistorter.pinhole
-            if not events.is_undistorted:
-                events = self.undistorter.undistort(events, drop_outside=False)[0]
-        return voxel_grid(events.x, events.y, events.t, events.p, cam.height, cam.width, self.bins)
+        return pinhole_voxel_grid(events, self.bins, self.undistorter)
 
     def push(self, events: EventArray) -> list[tuple[int, Tensor]]:
         if (events.width, events.height) != (self.calib.width, self.calib.height):

@@ -143,7 +143,11 @@ class SequenceSpec:
             raise InputError(
                 None, f"{self.dataset} sequence {self.name} has no event stream ({self.metadata.get('events', '')})"
             )
-        rec = open_recording(self.events_path, sort=sort, topic=self.events_topic)
+        return self.adopt(open_recording(self.events_path, sort=sort, topic=self.events_topic))
+
+    def adopt(self, rec: Recording) -> Recording:
+        """``rec``, this spec's event stream read elsewhere, with this spec's calibration, ground
+        truth and stamps (what :meth:`open` returns, without reading the file again)."""
         return dataclasses.replace(
             rec,
             calibration=self.calibration or rec.calibration,
