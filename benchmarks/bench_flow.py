@@ -6,7 +6,8 @@ its confidences rank the edges.
 Fixed clips of the held-out sequences (no augmentation, centre crop of the run's size; consecutive
 clip frames with a mean flow between ``--flow-min`` and ``--flow-max`` of the width, the same for
 every checkpoint whatever its run trained on) go through the correspondence objective's forward (``unroll.revisions: direct``, see
-:mod:`eventvo.train.forward`) with the same random draws for every checkpoint. Each edge's
+:mod:`eventvo.train.forward`; no far-started edges, whatever the run's ``direct_far_rate``) with the
+same random draws for every checkpoint. Each edge's
 starting error is measured by the same forward with the revision head zeroed. Reported per
 bucket of starting error (1/4-resolution px): edges, median start, median length of the first
 update's revision (what the tracker's motion probe measures), median and mean error after the
@@ -17,7 +18,10 @@ The last table is the capture range from rest, the situation of the tracker's mo
 its initialisation: for frame pairs (k, k + g), g = 1..4, of every held-out sequence at full
 resolution, the patches of frame k (the inference sampling) start at their own pixels (zero
 motion) and are updated alone; per bucket of true flow, the median error after one update (what
-the motion probe sees) and after ``--iterations`` updates.
+the motion probe sees) and after ``--iterations`` updates. A last table asks where the precision
+is lost: for the same patches started at their true reprojection, the distance from the truth of
+the matching features' own correlation peak (finest level, summed over the patch pixels, refined
+by a parabola per axis) and of the network's estimate after ``--iterations`` updates.
 """
 
 from __future__ import annotations
@@ -26,6 +30,7 @@ import argparse
 import copy
 import dataclasses
 from pathlib import Path
+from typing import NamedTuple
 
 import numpy as np
 import torch
@@ -50,10 +55,61 @@ def _run(model: UnrolledDEVO, batch: dict[str, torch.Tensor], seed: int):
         return model(batch["voxels"], batch["poses"], batch["disps"], batch["intrinsics"], generator=g)
 
 
-def _from_rest(network: DEVONet, clip: dict[str, torch.Tensor], patches: int, iterations: int,
-               seed: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Patches of the clip's first grid updated from zero motion into its second grid: (M,) true
-    flow, error after one update and after ``iterations``, px at 1/4 resolution."""
+class _Pair(NamedTuple):
+    """Per patch of one frame pair (valid ground truth only), px at 1/4 resolution."""
+
+    flow: torch.Tensor  # true flow of the patch centre
+    rest_first: torch.Tensor  # error after one update from zero motion
+    rest_last: torch.Tensor  # ... after ``iterations`` updates
+    truth_last: torch.Tensor  # error after ``iterations`` updates started at the truth
+    peak: torch.Tensor  # distance of the correlation peak from the truth
+
+
+def _updates(network: DEVONet, out, levels, coords: torch.Tensor, iterations: int) -> list[torch.Tensor]:
+    """Patch-centre reprojections (M, 2) after each of ``iterations`` updates of the edges from
+    frame 0's patches into frame 1, started at ``coords`` (1, M, 2, P, P)."""
+    m, c = coords.shape[1], network.config.patch_size // 2
+    kk = torch.arange(m)
+    ii, jj = torch.zeros_like(kk), torch.ones_like(kk)
+    imap = out.imap[:1].reshape(1, m, -1)
+    hidden = torch.zeros(1, m, imap.shape[-1])
+    centres = []
+    for _ in range(iterations):
+        corr = network.correlation(out.gmap[:1], levels, coords, kk, jj)
+        hidden, delta, _ = network.update(hidden, imap, corr, ii, jj, kk)
+        coords = coords + delta[..., None, None]
+        centres.append(coords[0, :, :, c, c])
+    return centres
+
+
+def _peak(network: DEVONet, out, levels, gt: torch.Tensor) -> torch.Tensor:
+    """(M,) distance from the truth of the finest level's correlation peak, summed over the patch
+    pixels and refined by a parabola per axis: how well the matching features alone localise."""
+    cfg = network.config
+    r, p, m = cfg.corr_radius, cfg.patch_size, gt.shape[1]
+    kk = torch.arange(m)
+    corr = network.correlation(out.gmap[:1], levels, gt, kk, torch.ones_like(kk))
+    v = corr.reshape(m, 2 * r + 1, 2 * r + 1, p * p, len(cfg.corr_levels))[..., 0].sum(dim=-1)  # (M, o_x, o_y)
+    best = v.flatten(1).argmax(dim=1)
+    ox, oy = best // (2 * r + 1), best % (2 * r + 1)
+    rows = torch.arange(m)
+
+    def refine(lo: torch.Tensor, mid: torch.Tensor, hi: torch.Tensor, at: torch.Tensor) -> torch.Tensor:
+        inner = (at > 0) & (at < 2 * r)
+        curve = lo - 2 * mid + hi
+        shift = torch.where(curve < 0, 0.5 * (lo - hi) / curve.clamp(max=-1e-12), torch.zeros_like(curve))
+        return at.float() - r + torch.where(inner, shift.clamp(-0.5, 0.5), torch.zeros_like(shift))
+
+    xm, xp = (ox - 1).clamp(min=0), (ox + 1).clamp(max=2 * r)
+    ym, yp = (oy - 1).clamp(min=0), (oy + 1).clamp(max=2 * r)
+    px = refine(v[rows, xm, oy], v[rows, ox, oy], v[rows, xp, oy], ox)
+    py = refine(v[rows, ox, ym], v[rows, ox, oy], v[rows, ox, yp], oy)
+    return torch.stack([px, py], dim=-1).norm(dim=-1)
+
+
+def _pair(network: DEVONet, clip: dict[str, torch.Tensor], patches: int, iterations: int, seed: int) -> _Pair:
+    """The patches of the clip's first grid in its second: updated from zero motion, updated from
+    the truth, and the correlation peak at the truth."""
     m, c = patches, network.config.patch_size // 2
     g = torch.Generator().manual_seed(seed)
     with torch.no_grad():
@@ -61,45 +117,49 @@ def _from_rest(network: DEVONet, clip: dict[str, torch.Tensor], patches: int, it
         levels = network.pyramid(out.fmap[None])
         kk = torch.arange(m)
         ii, jj = torch.zeros_like(kk), torch.ones_like(kk)
-        gmap, imap = out.gmap[:1], out.imap[:1].reshape(1, m, -1)
         own = out.patches[:1, :, :2].float()
-        coords = own.clone()
-        hidden = torch.zeros(1, m, imap.shape[-1])
-        errors = []
-        for _ in range(iterations):
-            corr = network.correlation(gmap, levels, coords, kk, jj)
-            hidden, delta, _ = network.update(hidden, imap, corr, ii, jj, kk)
-            coords = coords + delta[..., None, None]
-            errors.append(coords[0, :, :, c, c])
         pts = out.patches[:1].float().clone()
         cx, cy = pts[0, :, 0, c, c].long(), pts[0, :, 1, c, c].long()
         disp = clip["disps"][0, ::FEATURE_STRIDE, ::FEATURE_STRIDE]
         pts[0, :, 2] = disp[cy, cx][:, None, None]
         gt, valid = transform(se3_inverse(clip["poses"].float())[None], pts, clip["intrinsics"].float()[None] / FEATURE_STRIDE,
                               ii, jj, kk)
-        gt, ok = gt[0, :, c, c], valid[0, :, c, c] & (disp[cy, cx] > 0)
-        true = (gt - own[0, :, :, c, c]).norm(dim=-1)
-        return true[ok], (errors[0] - gt).norm(dim=-1)[ok], (errors[-1] - gt).norm(dim=-1)[ok]
+        ok = valid[0, :, c, c] & (disp[cy, cx] > 0)
+        gt = gt.permute(0, 1, 4, 2, 3).contiguous()  # (1, M, 2, P, P), as the correlation takes it
+        centre = gt[0, :, :, c, c]
+        rest = _updates(network, out, levels, own.clone(), iterations)
+        truth = _updates(network, out, levels, gt.clone(), iterations)
+        peak = _peak(network, out, levels, gt)
+    return _Pair(
+        (centre - own[0, :, :, c, c]).norm(dim=-1)[ok], (rest[0] - centre).norm(dim=-1)[ok],
+        (rest[-1] - centre).norm(dim=-1)[ok], (truth[-1] - centre).norm(dim=-1)[ok], peak[ok],
+    )
 
 
 def capture_range(network: DEVONet, data: Path, patches: int, iterations: int) -> None:
-    """Print the capture-range table (module docstring)."""
+    """Print the capture-range and precision tables (module docstring)."""
     augment = AugmentConfig(crop=None, scale_prob=0.0, photometric_prob=0.0)
     dataset = ClipDataset([data], DataConfig(frames=2), augment, bins=network.config.bins, augmentation=False)
-    true, first, last = [], [], []
+    pairs = []
     for s, info in enumerate(dataset.sequences):
         for k in np.linspace(1, len(info.depth_t) - 1 - max(GAPS), PAIRS_PER_SEQUENCE).astype(int):
             for gap in GAPS:
-                t, e1, en = _from_rest(network, dataset.clip(s, [int(k), int(k) + gap], None), patches, iterations,
-                                       seed=int(k) * 10 + gap)
-                true.append(t), first.append(e1), last.append(en)
-    true, first, last = torch.cat(true), torch.cat(first), torch.cat(last)
+                pairs.append(_pair(network, dataset.clip(s, [int(k), int(k) + gap], None), patches, iterations,
+                                   seed=int(k) * 10 + gap))
+    r = _Pair(*(torch.cat(t) for t in zip(*pairs)))
     print(f"| true flow [px] | edges | median error after 1 update | after {iterations} |")
     print("|---|---:|---:|---:|")
     for lo, hi in zip(FLOW_BUCKETS[:-1], FLOW_BUCKETS[1:]):
-        sel = (true >= lo) & (true < hi)
+        sel = (r.flow >= lo) & (r.flow < hi)
         if sel.any():
-            print(f"| {_label(lo, hi)} | {int(sel.sum())} | {first[sel].median():.2f} | {last[sel].median():.2f} |")
+            print(f"| {_label(lo, hi)} | {int(sel.sum())} | {r.rest_first[sel].median():.2f} | "
+                  f"{r.rest_last[sel].median():.2f} |")
+    print()
+    print("| the same pairs, started at the truth | median [px] | mean [px] | 90th percentile [px] |")
+    print("|---|---:|---:|---:|")
+    for name, e in (("correlation peak (finest level, patch sum, parabola)", r.peak),
+                    (f"network after {iterations} updates", r.truth_last)):
+        print(f"| {name} | {e.median():.3f} | {e.mean():.3f} | {e.quantile(0.9):.3f} |")
 
 
 def _label(lo: float, hi: float) -> str:
@@ -122,7 +182,7 @@ def main() -> None:
     network, meta = load_checkpoint(args.checkpoint)
     network.eval()
     train = from_dict(TrainConfig, meta["train_config"])
-    unroll = dataclasses.replace(train.unroll, revisions="direct", iterations=args.iterations)
+    unroll = dataclasses.replace(train.unroll, revisions="direct", iterations=args.iterations, direct_far_rate=0.0)
     augment = AugmentConfig(crop=train.augment.crop, crop_mode="center", scale_prob=0.0, photometric_prob=0.0)
     data = dataclasses.replace(train.data, flow_min=args.flow_min, flow_max=args.flow_max)
     dataset = ClipDataset([args.data], data, augment, bins=network.config.bins, seed=0, augmentation=False)

@@ -3,6 +3,7 @@
     python benchmarks/bench_oracle.py data/val --config cpu-fast
     python benchmarks/bench_oracle.py data/val --config paper
     python benchmarks/bench_oracle.py data/val --config cpu-fast --noise 0.5 --outliers 0.1
+    python benchmarks/bench_oracle.py data/val --config cpu-fast --noise 0.35 --capture 6
 
 Every ``*.h5`` sequence of the folder (``eventvo simulate``) is tracked with
 :class:`eventvo.vo.OracleSource` (the exact reprojection of every patch centre, weight 1) under
@@ -11,7 +12,9 @@ the given VO settings and the simulated dataset's windows, and compared with its
 error a perfect network would leave. Reported per sequence: ATE as % of the path, the identity
 baseline in % of the path, R_rmse, frames dropped by the motion probe, frames kept.
 ``--noise`` / ``--outliers`` give every edge a fixed flow error (see OracleSource): how accurate a
-network's flow must be for a given ATE.
+network's flow must be for a given ATE. ``--capture PX`` leaves edges that start further than PX
+from the truth unrevised with weight 0: how far a network must reach (its capture range) when it
+rejects what it cannot see perfectly.
 """
 
 from __future__ import annotations
@@ -35,6 +38,8 @@ def main() -> None:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--noise", type=float, default=0.0, help="per-edge flow error std, px at 1/4 resolution")
     parser.add_argument("--outliers", type=float, default=0.0, help="share of edges with a uniform +-4 px error")
+    parser.add_argument("--capture", type=float, default=float("inf"),
+                        help="edges further than this from the truth are not revised (px at 1/4 resolution)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     config = load_vo_config(args.config)
@@ -43,7 +48,7 @@ def main() -> None:
     for path in sorted(args.folder.glob("*.h5")):
         start = time.perf_counter()
         trajectory, tracker, seq = track_ground_truth_flow(path, config, "cpu", args.seed, noise_px=args.noise,
-                                                          outlier_rate=args.outliers)
+                                                          outlier_rate=args.outliers, capture_px=args.capture)
         wall = time.perf_counter() - start
         m = evaluate(trajectory, seq.groundtruth).metrics
         ate = "--" if m.ate_path_pct is None else f"{m.ate_path_pct:.3f}"

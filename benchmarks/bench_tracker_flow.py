@@ -19,6 +19,11 @@ finals over 2 px, mean confidence), then the mean confidence by final error.
 
 ``--gt-confidence PX`` replaces the confidences by 0 for edges whose final error exceeds PX and
 keeps the network's elsewhere: the ATE that a perfect outlier rejection would give the same flows.
+
+``--oracle-frames K`` hands BA the exact oracle's revisions (weight 1) instead of the network's
+while the tracker has seen at most K grids, dropped ones included: an exact initialisation, which
+separates what goes wrong while the tracker starts from what goes wrong while it tracks. Edge
+errors are recorded from the network's own revisions either way.
 """
 
 from __future__ import annotations
@@ -51,12 +56,16 @@ class ProbedNetwork(NetworkSource):
         model: the network.
         truth: the exact oracle of the sequence (grids must be stamped at its depth times).
         gt_confidence: if set, confidences of edges whose final error exceeds it (px) become 0.
+        oracle_frames: while at most this many grids were extracted, BA gets the oracle's revisions.
     """
 
-    def __init__(self, model: DEVONet, truth: OracleSource, gt_confidence: float | None = None, **kw):
+    def __init__(self, model: DEVONet, truth: OracleSource, gt_confidence: float | None = None,
+                 oracle_frames: int = 0, **kw):
         super().__init__(model, **kw)
         self.truth = truth
         self.gt_confidence = gt_confidence
+        self.oracle_frames = oracle_frames
+        self.frames = 0
         self.records: list[dict[str, np.ndarray]] = []
 
     def reset(self, capacity: int, patches_per_frame: int, intrinsics: Tensor, image_size: tuple[int, int]) -> None:
@@ -65,6 +74,7 @@ class ProbedNetwork(NetworkSource):
 
     def extract(self, voxel: Tensor, t_us: int, slot: int, generator: torch.Generator) -> Tensor:
         patches = super().extract(voxel, t_us, slot, generator)
+        self.frames += 1
         c = self.patch_size // 2
         self.truth.observe(t_us, slot, patches[:, :2, c, c].double().cpu().numpy(), generator)
         return patches
@@ -82,6 +92,8 @@ class ProbedNetwork(NetworkSource):
             "final": final,
             "weight": weight.mean(dim=-1).cpu().numpy(),
         })
+        if self.frames <= self.oracle_frames:
+            return hidden, true_delta, true_weight
         if self.gt_confidence is not None:
             bad = torch.from_numpy(~valid | (final > self.gt_confidence)).to(weight.device)
             weight = weight.masked_fill(bad[:, None], 0.0)
@@ -100,6 +112,8 @@ def main() -> None:
     parser.add_argument("--config", default="cpu-fast", help="VO preset or YAML (default cpu-fast)")
     parser.add_argument("--probe", type=float, default=None, help="motion probe threshold, px (default: the preset's)")
     parser.add_argument("--gt-confidence", type=float, default=None, metavar="PX")
+    parser.add_argument("--oracle-frames", type=int, default=0, metavar="K",
+                        help="exact revisions while at most K grids were seen (an exact initialisation)")
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args()
@@ -117,7 +131,7 @@ def main() -> None:
         seq = read_sequence(args.folder / f"{name}.h5")
         truth = OracleSource(seq.depth_t, seq.inv_depth(np.arange(len(seq))), seq.depth_poses, network.config.bins,
                              network.config.patch_size)
-        source = ProbedNetwork(network, truth, args.gt_confidence, sampling=config.sampling,
+        source = ProbedNetwork(network, truth, args.gt_confidence, args.oracle_frames, sampling=config.sampling,
                                mixed_precision=config.mixed_precision)
         spec = load_sequence("simulated", args.folder, name)
         trajectory, tracker = track_spec(spec, source, config, "cpu", args.seed, recording=spec.adopt(seq.recording))

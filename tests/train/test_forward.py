@@ -116,18 +116,28 @@ def test_direct_mode_revisions_move_the_reprojections(batch):
     torch.testing.assert_close(step, torch.full_like(step, 0.25))
 
 
-def test_direct_mode_far_edges_train_only_the_confidences(batch):
-    """With every edge started far (zero revisions), no edge enters the flow loss, and the
-    confidence residuals are the starting errors: within ±direct_far_px, mostly beyond the noise."""
-    far_px = 12.0
+@pytest.mark.parametrize("far_px", [7.5, 12.0, 80.0])
+def test_direct_mode_far_edges_train_the_flow_only_within_reach(batch, far_px):
+    """With every edge started far (zero revisions), the edges whose start is within the
+    correlation's reach (8 px for the compact network) enter the flow loss and the others do not;
+    the confidence residuals are the starting errors: within ±direct_far_px, mostly beyond the
+    noise."""
     model = _model(revisions="direct", direct_noise=0.0, iterations=2, direct_far_rate=1.0, direct_far_px=far_px)
+    reach = model.network.config.corr_reach_px
+    assert reach == 8
     with torch.no_grad():
         model.network.update.d[1].weight.zero_()
         model.network.update.d[1].bias.zero_()
         out = _run(model, batch)
         near = _run(_model(revisions="direct", direct_noise=0.0, iterations=2), batch)
     assert near.iterations[-1].valid.any()
-    assert not any(it.valid.any() for it in out.iterations)
+    last = out.iterations[-1]
+    start = (last.coords - last.coords_gt)[..., 1, 1, :]  # zero revisions: still the starting offset
+    inside = start.abs().amax(dim=-1) <= reach
+    assert torch.equal(last.valid, near.iterations[-1].valid & inside)
+    # The uniform start puts (reach / far_px)² of the edges within reach.
+    share = last.valid.sum() / near.iterations[-1].valid.sum()
+    assert abs(float(share) - min(1.0, reach / far_px) ** 2) < 0.1
     residual = out.confidence[-1].residual
     ok = torch.isfinite(residual).all(dim=-1)
     assert ok.any()

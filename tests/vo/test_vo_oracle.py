@@ -94,3 +94,21 @@ def test_observed_patches_get_the_revisions_of_the_oracles_own(seq):
         assert weight[seen].eq(1).all() and weight[~seen].eq(0).all() and delta[~seen].eq(0).all()
         if not blind:
             torch.testing.assert_close(_delta(other, 2, 1), _delta(own, 2, 1))
+
+
+def test_capture_range_leaves_far_edges_unrevised_and_unweighted(seq):
+    """Edges starting further than capture_px from the truth get no revision and weight 0; the
+    rest get the exact revision with weight 1."""
+    exact, _ = _source(seq)
+    edges, coords = _edges(0, 2)
+    _, truth, _ = exact.update(torch.zeros(PATCHES, 0), coords, edges)
+    distance = truth.norm(dim=-1)
+    capture = float(distance.median())
+    capped, _ = _source(seq, capture_px=capture)
+    _, delta, weight = capped.update(torch.zeros(PATCHES, 0), coords, edges)
+    near = distance <= capture
+    assert near.any() and (~near).any()
+    assert torch.equal(delta[near], truth[near]) and torch.equal(weight[near], torch.ones_like(weight[near]))
+    assert not delta[~near].any() and not weight[~near].any()
+    with pytest.raises(ValueError, match="capture_px"):
+        OracleSource(seq.times, seq.inv_depth, seq.poses, capture_px=0.0)

@@ -114,6 +114,12 @@ class ModelConfig:
         """Length of one edge's correlation feature: levels x (2r+1)² x P²."""
         return len(self.corr_levels) * (2 * self.corr_radius + 1) ** 2 * self.patch_size**2
 
+    @property
+    def corr_reach_px(self) -> int:
+        """Largest offset per component (1/4-resolution px) at which the correlation still sees a
+        match: the coarsest level's window, radius x pooling factor."""
+        return self.corr_radius * max(self.corr_levels)
+
     @classmethod
     def preset(cls, name: str) -> ModelConfig:
         """A copy of a named size from :data:`PRESETS` (``devo`` or ``compact``)."""

@@ -131,8 +131,9 @@ class UnrollConfig:
         direct_noise: standard deviation (1/4-resolution px) of the Gaussian noise added to the
             starting reprojections of the ``direct`` mode.
         direct_far_rate: share of the ``direct`` mode's edges that start far from the truth instead
-            (the tracker's edges whose reprojection its geometry got wrong): they train only the
-            confidences (to be low), not the flow.
+            (the tracker's edges whose reprojection its geometry got wrong): those within the
+            correlation's reach (``ModelConfig.corr_reach_px``) train the flow and the confidences,
+            those beyond it only the confidences (to be low).
         direct_far_px: their starting error, uniform in ±``direct_far_px`` per component
             (1/4-resolution px).
     """

@@ -304,9 +304,13 @@ class UnrolledDEVO(nn.Module):
         starting errors range from the whole flow (initialisation) to a near-converged estimate
         (the motion model's prediction, later iterations). A share ``direct_far_rate`` of the edges
         start instead at ``gt`` plus a uniform error of up to ``direct_far_px`` per component, as
-        the tracker's edges do where its geometry is wrong: beyond the correlation's reach there
-        is nothing to learn for the flow, so they enter only the confidence loss, which teaches the
-        network to give such edges no weight. Each iteration adds the revision to
+        the tracker's edges do where its geometry is wrong. Those within the correlation's reach
+        (both components within :attr:`ModelConfig.corr_reach_px
+        <eventvo.model.ModelConfig.corr_reach_px>`, the coarsest level's window) enter the flow
+        loss, which teaches the update to pull such edges in; beyond it there is nothing to learn
+        for the flow, so they enter only the confidence loss, which teaches the network to give
+        them no weight. The score loss sees only edges started the usual way, whose error says
+        something about the patch. Each iteration adds the revision to
         all P x P pixels of the edge; the coordinates enter each iteration detached, the hidden
         state does not (as in the BA mode). The iterations' outputs carry one pose per clip, so
         the pose loss is not applied; instead each iteration's confidences and the residuals of
@@ -337,12 +341,14 @@ class UnrolledDEVO(nn.Module):
             noise = cfg.direct_noise * torch.randn(b, kk.numel(), 1, 1, 2, device=device, generator=generator)
             start = torch.where(valid[:, :, None, None, None], gt + blend * (own - gt), own)
             coords = start + noise
-            flow_valid = valid
+            flow_valid = score_valid = valid
             if cfg.direct_far_rate > 0:
                 far = valid & (torch.rand(b, kk.numel(), device=device, generator=generator) < cfg.direct_far_rate)
                 offset = (torch.rand(b, kk.numel(), 1, 1, 2, device=device, generator=generator) * 2 - 1) * cfg.direct_far_px
                 coords = torch.where(far[:, :, None, None, None], gt + offset, coords)
-                flow_valid = valid & ~far
+                unseen = far & (offset.abs().amax(dim=(2, 3, 4)) > net.config.corr_reach_px)
+                flow_valid = valid & ~unseen
+                score_valid = valid & ~far
         hidden = torch.zeros(b, kk.numel(), feats.imap.shape[-1], device=device)
         iterations: list[IterationOutput] = []
         confidence: list[ConfidenceTerms] = []
@@ -362,7 +368,7 @@ class UnrolledDEVO(nn.Module):
         if feats.scores is not None:
             with torch.no_grad():
                 error = min_pixel_error(coords[:, near], gt[:, near])
-            score = ScoreTerms(error, weight.detach().float()[:, near].mean(dim=-1), flow_valid[:, near], kk[near],
+            score = ScoreTerms(error, weight.detach().float()[:, near].mean(dim=-1), score_valid[:, near], kk[near],
                                feats.scores)
         return UnrollOutput(iterations, score, feats.score_map, int(kk.numel()), tuple(confidence))
 

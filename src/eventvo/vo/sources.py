@@ -223,7 +223,9 @@ class OracleSource(UpdateSource):
     To measure how much flow error the back-end tolerates, the targets can be perturbed the way a
     network errs: every edge (patch, target frame) gets one fixed offset for its whole life, drawn
     N(0, ``noise_px``^2) per component, or with probability ``outlier_rate`` uniform in
-    ±``outlier_px`` (weights stay 1: an untrained confidence).
+    ±``outlier_px`` (weights stay 1: an untrained confidence). ``capture_px`` mimics a network's
+    limited reach: an edge whose current reprojection is further than that from the truth is not
+    revised and gets weight 0 (a perfectly rejected edge the correlation cannot see).
 
     Args:
         stamps_us: (K,) int64 times of the depth maps, µs.
@@ -234,29 +236,32 @@ class OracleSource(UpdateSource):
         noise_px: standard deviation of the per-edge target error, px at 1/4 resolution.
         outlier_rate: share of edges whose error is an outlier instead.
         outlier_px: half-width of the outliers' uniform error, px at 1/4 resolution.
+        capture_px: largest distance from the truth an edge is revised from, px at 1/4 resolution.
     """
 
     hidden_dim = 0
 
     def __init__(self, stamps_us: np.ndarray, inv_depth: np.ndarray, poses: np.ndarray, bins: int = 5, patch_size: int = 3,
-                 noise_px: float = 0.0, outlier_rate: float = 0.0, outlier_px: float = 4.0):
+                 noise_px: float = 0.0, outlier_rate: float = 0.0, outlier_px: float = 4.0,
+                 capture_px: float = float("inf")):
         self._index = {int(t): k for k, t in enumerate(np.asarray(stamps_us, np.int64))}
         self._inv_depth = np.asarray(inv_depth, np.float32)
         self._poses = np.asarray(poses, np.float64)
         if self._inv_depth.ndim != 3 or len(self._inv_depth) != len(self._index) or self._poses.shape != (len(self._index), 7):
             raise ValueError("stamps_us (K,), inv_depth (K, H, W) and poses (K, 7) must describe the same K frames")
-        if noise_px < 0 or not 0 <= outlier_rate <= 1 or outlier_px < 0:
-            raise ValueError("noise_px and outlier_px must be >= 0 and outlier_rate in [0, 1]")
+        if noise_px < 0 or not 0 <= outlier_rate <= 1 or outlier_px < 0 or not capture_px > 0:
+            raise ValueError("noise_px and outlier_px must be >= 0, outlier_rate in [0, 1] and capture_px > 0")
         self.bins = bins
         self.patch_size = patch_size
         self.noise_px = noise_px
         self.outlier_rate = outlier_rate
         self.outlier_px = outlier_px
+        self.capture_px = capture_px
 
     @classmethod
     def from_simulation(cls, result, bins: int = 5, patch_size: int = 3, **errors: float) -> OracleSource:
         """From a :class:`eventvo.sim.sequence.SimResult` (its depth maps and their poses);
-        ``errors``: ``noise_px``, ``outlier_rate``, ``outlier_px``."""
+        ``errors``: ``noise_px``, ``outlier_rate``, ``outlier_px``, ``capture_px``."""
         return cls(result.depth_t, result.inv_depth, result.depth_poses, bins, patch_size, **errors)
 
     def reset(self, capacity: int, patches_per_frame: int, intrinsics: Tensor, image_size: tuple[int, int]) -> None:
@@ -344,10 +349,11 @@ class OracleSource(UpdateSource):
         target, front = _true_reprojection(self._centres[src, p], np.where(seen, disp, 1.0), self._pose[src],
                                            self._pose[dst], self._intrinsics)
         valid = seen & front
-        if self._error is not None:
-            target = target + self._error[src, p, dst]
         c = self.patch_size // 2
         current = coords[:, c, c].double().cpu().numpy()
+        valid &= np.linalg.norm(target - current, axis=1) <= self.capture_px
+        if self._error is not None:
+            target = target + self._error[src, p, dst]
         delta = np.where(valid[:, None], target - current, 0.0)
         weight = np.repeat(valid[:, None].astype(np.float64), 2, axis=1)
         dev = coords.device
