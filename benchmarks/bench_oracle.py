@@ -4,6 +4,7 @@
     python benchmarks/bench_oracle.py data/val --config paper
     python benchmarks/bench_oracle.py data/val --config cpu-fast --noise 0.5 --outliers 0.1
     python benchmarks/bench_oracle.py data/val --config cpu-fast --noise 0.35 --capture 6
+    python benchmarks/bench_oracle.py data/val --noise 0.35 --capture 4 --far-weight 0.1 --exact-frames 12 --probe 1
 
 Every ``*.h5`` sequence of the folder (``eventvo simulate``) is tracked with
 :class:`eventvo.vo.OracleSource` (the exact reprojection of every patch centre, weight 1) under
@@ -14,12 +15,16 @@ baseline in % of the path, R_rmse, frames dropped by the motion probe, frames ke
 ``--noise`` / ``--outliers`` give every edge a fixed flow error (see OracleSource): how accurate a
 network's flow must be for a given ATE. ``--capture PX`` leaves edges that start further than PX
 from the truth unrevised with weight 0: how far a network must reach (its capture range) when it
-rejects what it cannot see perfectly.
+rejects what it cannot see perfectly; ``--far-weight W`` gives those edges weight W instead (a
+confidence that does not reject them fully). ``--exact-frames K`` applies the errors and the reach
+only after the first K grids (an exact initialisation); ``--probe`` overrides the preset's motion
+probe threshold (px).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import time
 from pathlib import Path
 
@@ -40,22 +45,29 @@ def main() -> None:
     parser.add_argument("--outliers", type=float, default=0.0, help="share of edges with a uniform +-4 px error")
     parser.add_argument("--capture", type=float, default=float("inf"),
                         help="edges further than this from the truth are not revised (px at 1/4 resolution)")
+    parser.add_argument("--far-weight", type=float, default=0.0, help="weight of the edges beyond --capture")
+    parser.add_argument("--exact-frames", type=int, default=0, metavar="K", help="exact flow for the first K grids")
+    parser.add_argument("--probe", type=float, default=None, help="motion probe threshold, px (default: the preset's)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     config = load_vo_config(args.config)
-    print("| sequence | ATE [% path] | identity [% path] | R_rmse [deg] | dropped | frames | wall [s] |")
-    print("|---|---:|---:|---:|---:|---:|---:|")
+    if args.probe is not None:
+        config = dataclasses.replace(config, motion_probe_px=args.probe)
+    print("| sequence | ATE [% path] | identity [% path] | R_rmse [deg] | failed | dropped | frames | wall [s] |")
+    print("|---|---:|---:|---:|---|---:|---:|---:|")
     for path in sorted(args.folder.glob("*.h5")):
         start = time.perf_counter()
         trajectory, tracker, seq = track_ground_truth_flow(path, config, "cpu", args.seed, noise_px=args.noise,
-                                                          outlier_rate=args.outliers, capture_px=args.capture)
+                                                          outlier_rate=args.outliers, capture_px=args.capture,
+                                                          far_weight=args.far_weight, exact_frames=args.exact_frames)
         wall = time.perf_counter() - start
-        m = evaluate(trajectory, seq.groundtruth).metrics
+        s = tracker.stats
+        m = evaluate(trajectory, seq.groundtruth, lost=s.reinitializations > 0 or not s.initialized).metrics
         ate = "--" if m.ate_path_pct is None else f"{m.ate_path_pct:.3f}"
         ident = "--" if m.identity_path_pct is None else f"{m.identity_path_pct:.2f}"
         rot = "--" if m.rot_rmse_deg is None else f"{m.rot_rmse_deg:.3f}"
-        s = tracker.stats
-        print(f"| {path.stem} | {ate} | {ident} | {rot} | {s.dropped} | {s.frames} | {wall:.1f} |", flush=True)
+        print(f"| {path.stem} | {ate} | {ident} | {rot} | {'yes' if m.failed else 'no'} | {s.dropped} | {s.frames} | "
+              f"{wall:.1f} |", flush=True)
 
 
 if __name__ == "__main__":

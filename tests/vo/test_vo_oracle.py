@@ -112,3 +112,24 @@ def test_capture_range_leaves_far_edges_unrevised_and_unweighted(seq):
     assert not delta[~near].any() and not weight[~near].any()
     with pytest.raises(ValueError, match="capture_px"):
         OracleSource(seq.times, seq.inv_depth, seq.poses, capture_px=0.0)
+
+
+def test_far_weight_and_exact_frames(seq):
+    """Beyond the reach, edges keep their position with far_weight; with exact_frames K the reach
+    (and the errors) apply only from the (K+1)-th grid on."""
+    exact, _ = _source(seq)
+    edges, coords = _edges(0, 2)
+    _, truth, _ = exact.update(torch.zeros(PATCHES, 0), coords, edges)
+    capture = float(truth.norm(dim=-1).median())
+    far = truth.norm(dim=-1) > capture
+    soft, _ = _source(seq, capture_px=capture, far_weight=0.1)
+    _, delta, weight = soft.update(torch.zeros(PATCHES, 0), coords, edges)
+    assert not delta[far].any() and torch.allclose(weight[far], torch.full_like(weight[far], 0.1))
+    late, g = _source(seq, capture_px=capture, noise_px=0.5, exact_frames=3)  # _source extracts 3 grids
+    _, delta, weight = late.update(torch.zeros(PATCHES, 0), coords, edges)
+    assert torch.equal(delta, truth) and torch.equal(weight, torch.ones_like(weight))
+    late.extract(seq.voxels[3], int(seq.times[4]), 3, g)
+    _, delta, weight = late.update(torch.zeros(PATCHES, 0), coords, edges)
+    assert not weight[far].any() and not torch.allclose(delta[~far], truth[~far])
+    with pytest.raises(ValueError, match="far_weight"):
+        OracleSource(seq.times, seq.inv_depth, seq.poses, far_weight=2.0)

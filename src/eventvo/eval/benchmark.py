@@ -187,7 +187,8 @@ def track_ground_truth_flow(path: str | Path, config: VOConfig, device: str | to
     """Track a simulated sequence file (``eventvo simulate``) with its exact flow instead of a
     network (:class:`eventvo.vo.OracleSource`): the back-end check of the VO engine, which
     measures the patch graph, BA and keyframing alone. ``errors`` (``noise_px``,
-    ``outlier_rate``, ``outlier_px``, ``capture_px``) perturb the flow as the oracle documents.
+    ``outlier_rate``, ``outlier_px``, ``capture_px``, ``far_weight``, ``exact_frames``) perturb the
+    flow as the oracle documents.
 
     Returns:
         The trajectory, the tracker (stats, reports) and the sequence as read (recording,

@@ -225,7 +225,9 @@ class OracleSource(UpdateSource):
     N(0, ``noise_px``^2) per component, or with probability ``outlier_rate`` uniform in
     ±``outlier_px`` (weights stay 1: an untrained confidence). ``capture_px`` mimics a network's
     limited reach: an edge whose current reprojection is further than that from the truth is not
-    revised and gets weight 0 (a perfectly rejected edge the correlation cannot see).
+    revised and gets weight ``far_weight`` (0: a perfectly rejected edge the correlation cannot
+    see; > 0: a confidence that does not reject it fully). With ``exact_frames`` K, all of these
+    apply only once more than K grids were seen (extracted or observed): an exact initialisation.
 
     Args:
         stamps_us: (K,) int64 times of the depth maps, µs.
@@ -237,13 +239,15 @@ class OracleSource(UpdateSource):
         outlier_rate: share of edges whose error is an outlier instead.
         outlier_px: half-width of the outliers' uniform error, px at 1/4 resolution.
         capture_px: largest distance from the truth an edge is revised from, px at 1/4 resolution.
+        far_weight: weight of the edges beyond ``capture_px``.
+        exact_frames: grids tracked with the exact oracle before the errors and the reach apply.
     """
 
     hidden_dim = 0
 
     def __init__(self, stamps_us: np.ndarray, inv_depth: np.ndarray, poses: np.ndarray, bins: int = 5, patch_size: int = 3,
                  noise_px: float = 0.0, outlier_rate: float = 0.0, outlier_px: float = 4.0,
-                 capture_px: float = float("inf")):
+                 capture_px: float = float("inf"), far_weight: float = 0.0, exact_frames: int = 0):
         self._index = {int(t): k for k, t in enumerate(np.asarray(stamps_us, np.int64))}
         self._inv_depth = np.asarray(inv_depth, np.float32)
         self._poses = np.asarray(poses, np.float64)
@@ -251,17 +255,23 @@ class OracleSource(UpdateSource):
             raise ValueError("stamps_us (K,), inv_depth (K, H, W) and poses (K, 7) must describe the same K frames")
         if noise_px < 0 or not 0 <= outlier_rate <= 1 or outlier_px < 0 or not capture_px > 0:
             raise ValueError("noise_px and outlier_px must be >= 0, outlier_rate in [0, 1] and capture_px > 0")
+        if not 0 <= far_weight <= 1 or exact_frames < 0:
+            raise ValueError("far_weight must be in [0, 1] and exact_frames >= 0")
         self.bins = bins
         self.patch_size = patch_size
         self.noise_px = noise_px
         self.outlier_rate = outlier_rate
         self.outlier_px = outlier_px
         self.capture_px = capture_px
+        self.far_weight = far_weight
+        self.exact_frames = exact_frames
+        self._seen = 0
 
     @classmethod
     def from_simulation(cls, result, bins: int = 5, patch_size: int = 3, **errors: float) -> OracleSource:
         """From a :class:`eventvo.sim.sequence.SimResult` (its depth maps and their poses);
-        ``errors``: ``noise_px``, ``outlier_rate``, ``outlier_px``, ``capture_px``."""
+        ``errors``: ``noise_px``, ``outlier_rate``, ``outlier_px``, ``capture_px``, ``far_weight``,
+        ``exact_frames``."""
         return cls(result.depth_t, result.inv_depth, result.depth_poses, bins, patch_size, **errors)
 
     def reset(self, capacity: int, patches_per_frame: int, intrinsics: Tensor, image_size: tuple[int, int]) -> None:
@@ -271,6 +281,7 @@ class OracleSource(UpdateSource):
                 f"are {image_size[1]}x{image_size[0]} (the oracle needs uncropped grids)"
             )
         self._device = intrinsics.device
+        self._seen = 0
         self._intrinsics = intrinsics.double().cpu().numpy()
         self._per_frame = patches_per_frame
         self._centres = np.zeros((capacity, patches_per_frame, 2))
@@ -312,6 +323,7 @@ class OracleSource(UpdateSource):
             centres: (M, 2) patch centres x, y at feature resolution (1/4), px.
             generator: source of the per-edge errors (unused by the exact oracle).
         """
+        self._seen += 1
         k = self._frame(t_us)
         depth = self._inv_depth[k]
         px = np.clip(np.rint(4 * np.asarray(centres)).astype(np.int64), 0, [depth.shape[1] - 1, depth.shape[0] - 1])
@@ -351,11 +363,15 @@ class OracleSource(UpdateSource):
         valid = seen & front
         c = self.patch_size // 2
         current = coords[:, c, c].double().cpu().numpy()
-        valid &= np.linalg.norm(target - current, axis=1) <= self.capture_px
-        if self._error is not None:
-            target = target + self._error[src, p, dst]
+        weight = valid.astype(np.float64)
+        if self._seen > self.exact_frames:
+            far = valid & (np.linalg.norm(target - current, axis=1) > self.capture_px)
+            valid &= ~far
+            weight = np.where(far, self.far_weight, weight)
+            if self._error is not None:
+                target = target + self._error[src, p, dst]
         delta = np.where(valid[:, None], target - current, 0.0)
-        weight = np.repeat(valid[:, None].astype(np.float64), 2, axis=1)
+        weight = np.repeat(weight[:, None], 2, axis=1)
         dev = coords.device
         return hidden, torch.from_numpy(delta).float().to(dev), torch.from_numpy(weight).float().to(dev)
 
