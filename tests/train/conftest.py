@@ -4,9 +4,9 @@ from pathlib import Path
 
 import pytest
 
-from eventvo.model import ModelConfig
 from eventvo.sim import SimConfig, simulate_sequence
-from eventvo.train import AugmentConfig, DataConfig, LossConfig, OptimConfig, RunConfig, TrainConfig, UnrollConfig
+
+from train_fixtures import tiny_train_config
 
 
 @pytest.fixture(scope="session")
@@ -18,26 +18,7 @@ def tiny_data(tmp_path_factory) -> Path:
     return folder
 
 
-def _tiny_config(data: Path, out: Path, **sections) -> TrainConfig:
-    model = ModelConfig.preset("compact")
-    model.sampling.patches_per_frame = 8
-    base = {
-        "model": model,
-        "data": DataConfig(paths=(str(data),), frames=6),
-        "augment": AugmentConfig(),
-        "unroll": UnrollConfig(iterations=6, init_frames=4),
-        "loss": LossConfig(structure_only_steps=0),
-        "optim": OptimConfig(steps=4),
-        "run": RunConfig(out_dir=str(out), device="cpu", workers=0, tensorboard=False, checkpoint_every=2,
-                         log_every=1, image_every=0, validate_every=0),
-    }
-    base.update(sections)
-    return TrainConfig(**base)
-
-
 @pytest.fixture
 def tiny_config():
-    """``tiny_config(data, out, **sections)``: a training run small enough for a test (compact
-    network, 6 grids of 64x48, 8 patches, 6 updates); ``sections`` replace whole sections, e.g.
-    ``optim=OptimConfig(steps=3)``."""
-    return _tiny_config
+    """``tiny_config(data, out, **sections)``: :func:`train_fixtures.tiny_train_config`."""
+    return tiny_train_config
