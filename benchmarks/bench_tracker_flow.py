@@ -65,7 +65,6 @@ class ProbedNetwork(NetworkSource):
         self.truth = truth
         self.gt_confidence = gt_confidence
         self.oracle_frames = oracle_frames
-        self.frames = 0
         self.records: list[dict[str, np.ndarray]] = []
 
     def reset(self, capacity: int, patches_per_frame: int, intrinsics: Tensor, image_size: tuple[int, int]) -> None:
@@ -74,7 +73,6 @@ class ProbedNetwork(NetworkSource):
 
     def extract(self, voxel: Tensor, t_us: int, slot: int, generator: torch.Generator) -> Tensor:
         patches = super().extract(voxel, t_us, slot, generator)
-        self.frames += 1
         c = self.patch_size // 2
         self.truth.observe(t_us, slot, patches[:, :2, c, c].double().cpu().numpy(), generator)
         return patches
@@ -92,7 +90,7 @@ class ProbedNetwork(NetworkSource):
             "final": final,
             "weight": weight.mean(dim=-1).cpu().numpy(),
         })
-        if self.frames <= self.oracle_frames:
+        if self.truth.frames_seen <= self.oracle_frames:
             return hidden, true_delta, true_weight
         if self.gt_confidence is not None:
             bad = torch.from_numpy(~valid | (final > self.gt_confidence)).to(weight.device)

@@ -125,7 +125,8 @@ def test_far_weight_and_exact_frames(seq):
     soft, _ = _source(seq, capture_px=capture, far_weight=0.1)
     _, delta, weight = soft.update(torch.zeros(PATCHES, 0), coords, edges)
     assert not delta[far].any() and torch.allclose(weight[far], torch.full_like(weight[far], 0.1))
-    late, g = _source(seq, capture_px=capture, noise_px=0.5, exact_frames=3)  # _source extracts 3 grids
+    late, g = _source(seq, capture_px=capture, noise_px=0.5, exact_frames=3)
+    assert late.frames_seen == 3  # _source extracts 3 grids
     _, delta, weight = late.update(torch.zeros(PATCHES, 0), coords, edges)
     assert torch.equal(delta, truth) and torch.equal(weight, torch.ones_like(weight))
     late.extract(seq.voxels[3], int(seq.times[4]), 3, g)

@@ -265,7 +265,11 @@ class OracleSource(UpdateSource):
         self.capture_px = capture_px
         self.far_weight = far_weight
         self.exact_frames = exact_frames
-        self._seen = 0
+
+    @property
+    def frames_seen(self) -> int:
+        """Grids extracted or observed since :meth:`reset`."""
+        return self._seen
 
     @classmethod
     def from_simulation(cls, result, bins: int = 5, patch_size: int = 3, **errors: float) -> OracleSource:
