@@ -9,8 +9,9 @@ and each grid is the thresholded log-intensity change between two frames, spread
 The network has random weights (no trained weights are needed to time it), so the motion probe is
 switched off (``motion_probe_px=0``) and every grid becomes a frame; random flows are small, so the
 keyframe test removes most frames and the window holds fewer edges than with real motion:
-``--set keyframe_threshold=0`` keeps every frame, the most edges the windows allow. Only ``Tracker.track`` is
-timed. Reported: grids/s after the first ``--warmup`` grids, the median time per grid over grids
+``--set keyframe_threshold=0`` keeps every frame, the most edges the windows allow.
+``--correlation torch`` times the torch correlation instead of the CPU's numba kernel. Only
+``Tracker.track`` is timed. Reported: grids/s after the first ``--warmup`` grids, the median time per grid over grids
 100-200 and over the last 100 (cost must not grow with the sequence), edges and frames in the
 window at the end, resident memory after 200 grids and at the end, peak RSS, the network's
 multiply-accumulates per grid and the fraction of this CPU's float32 matmul peak they reach
@@ -21,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import functools
 import resource
 import time
 
@@ -92,6 +94,8 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--set", nargs="*", default=[], metavar="KEY=VALUE",
                     help="override VO config fields, e.g. keyframe_threshold=0 (keep every frame: the most edges)")
+    ap.add_argument("--correlation", default="auto", choices=("auto", "torch", "numba"),
+                    help="correlation kernel (default auto: numba on a CPU)")
     ap.add_argument("--peak", action="store_true", help="only measure the matmul peak")
     args = ap.parse_args()
 
@@ -102,6 +106,7 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
     model = DEVONet(ModelConfig.preset(args.size)).eval()
+    model.correlation = functools.partial(model.correlation, kernel=args.correlation)
     overrides = {k: yaml.safe_load(v) for k, v in (item.split("=", 1) for item in args.set)}
     config = dataclasses.replace(load_vo_config(args.config), motion_probe_px=0.0, **overrides)
     calib, stream = voxel_stream(args.grids, args.seed)
@@ -126,7 +131,7 @@ def main() -> None:
     s = tracker.stats
     print(f"network {args.size} ({cost.parameters:,} parameters), config {args.config} {' '.join(args.set)} "
           f"({config.patches_per_frame} patches, windows {config.patch_lifetime}/{config.removal_window}/"
-          f"{config.optimization_window}), {args.threads} threads")
+          f"{config.optimization_window}), {args.threads} threads, correlation kernel {args.correlation}")
     print(f"grids {len(times)}: {1 / steady.mean():.1f} grids/s after {args.warmup} (mean {1000 * steady.mean():.1f} ms, "
           f"median {1000 * np.median(steady):.1f} ms); finish {finish_s:.2f} s; trajectory {len(traj)} poses")
     if len(times) >= 200:

@@ -130,3 +130,36 @@ def test_shared_and_per_pixel_windows_agree(spread):
     got = correlation(gmap, levels, coords, kk, jj, levels=(1,))
     want = correlation(gmap, levels, coords, kk, jj, levels=(1,), spread=-1)  # all per-pixel
     torch.testing.assert_close(got, want, rtol=1e-12, atol=1e-12)
+
+
+@pytest.mark.parametrize("radius,levels", [(3, (1, 4)), (2, (1, 4)), (0, (1,))])
+def test_numba_kernel_matches_brute_force(radius, levels):
+    gmap, fmap, coords, kk, jj = make_inputs(radius + 20)
+    got = correlation(gmap.float(), pyramid(fmap.float(), levels), coords.float(), kk, jj, radius=radius,
+                      levels=levels, kernel="numba")
+    want = brute_force(gmap, fmap, coords.float().double(), kk, jj, radius, levels)
+    torch.testing.assert_close(got.double(), want, rtol=1e-4, atol=1e-4)
+
+
+def test_numba_and_torch_kernels_agree_on_a_tracker_sized_graph():
+    gmap, fmap, coords, kk, jj = make_inputs(3, b=1, n=8, m=200, e=1500, c=32, h=45, w=60)
+    args = (gmap.float(), pyramid(fmap.float(), (1, 4)), coords.float(), kk, jj)
+    coords_nan = args[2].clone()
+    coords_nan[0, 7, 0, 1, 1] = float("nan")
+    coords_nan[0, 9] = 1e30
+    for co in (args[2], coords_nan):
+        fast = correlation(args[0], args[1], co, kk, jj, radius=2, kernel="numba")
+        ref = correlation(args[0], args[1], co, kk, jj, radius=2, kernel="torch")
+        torch.testing.assert_close(fast, ref, rtol=1e-4, atol=1e-4, equal_nan=True)
+    assert torch.isnan(fast[0, 7]).any() and not torch.isnan(fast[0, 8]).any()
+    assert torch.count_nonzero(fast[0, 9]) == 0
+
+
+def test_auto_kernel_keeps_gradients():
+    gmap, fmap, coords, kk, jj = make_inputs(4)
+    gmap = gmap.float().requires_grad_(True)
+    out = correlation(gmap, pyramid(fmap.float()), coords.float(), kk, jj)  # auto: the torch path
+    out.sum().backward()
+    assert gmap.grad is not None and gmap.grad.abs().sum() > 0
+    with pytest.raises(ValueError, match="without gradient"):
+        correlation(gmap, pyramid(fmap.float()), coords.float(), kk, jj, kernel="numba")

@@ -1,5 +1,6 @@
 """Training steps, overfitting, checkpoints and exact resume, logs, validation."""
 
+import dataclasses
 import json
 import math
 
@@ -194,3 +195,20 @@ def test_logged_metrics_are_means_over_the_interval(tiny_data, tmp_path, tiny_co
         for key in ("train/loss", "train/flow", "train/score"):
             mean = (every[1][step - 1][key] + every[1][step][key]) / 2
             assert every[2][step][key] == pytest.approx(mean, rel=1e-6), (step, key)
+
+
+def test_fine_tuning_widens_a_narrower_network(tiny_data, tmp_path, tiny_config):
+    narrow_cfg = tiny_config(tiny_data, tmp_path / "src")
+    source = Trainer(narrow_cfg, progress=False)
+    path = source.save(tmp_path / "init.pt")
+    cfg = tiny_config(tiny_data, tmp_path / "dst")
+    cfg.model = dataclasses.replace(cfg.model, encoder_dim=2 * cfg.model.encoder_dim)
+    cfg.run.init = str(path)
+    wide = Trainer(cfg, progress=False).network.state_dict()
+    old = source.network.state_dict()
+    assert wide["patchify.fnet.conv1.weight"].shape[0] == 2 * old["patchify.fnet.conv1.weight"].shape[0]
+    for k, v in old.items():
+        assert torch.equal(wide[k][tuple(slice(0, n) for n in v.shape)], v), k
+    cfg.model = dataclasses.replace(cfg.model, context_dim=2 * cfg.model.context_dim)
+    with pytest.raises(CheckpointError, match="weights do not fit"):
+        Trainer(cfg, progress=False)

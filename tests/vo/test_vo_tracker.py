@@ -276,6 +276,19 @@ def test_track_events_of_a_distorted_camera_works_in_the_file_pipelines_pinhole(
     np.testing.assert_allclose(traj.poses, expected.poses, atol=1e-6)
 
 
+def test_a_tracker_of_a_distorted_camera_builds_its_rectification_map_only_for_raw_events(small, monkeypatch):
+    from eventvo.events import undistort
+
+    built = []
+    real = undistort.compute_rectify_map
+    monkeypatch.setattr(undistort, "compute_rectify_map", lambda *a: built.append(1) or real(*a))
+    distorted = dataclasses.replace(small.calib, distortion_model="radtan", distortion=(-0.2, 0.05, 0.0, 0.0))
+    tracker = Tracker(tiny_model(), distorted, dataclasses.replace(RANDOM_NET, window_ms=40.0), seed=3)
+    assert not built
+    tracker.track_events(_random_events(small.calib, 2000, 1))
+    assert len(built) == 1
+
+
 def test_misuse_is_reported(small):
     tracker = Tracker(tiny_model(), small.calib, RANDOM_NET, seed=0)
     with pytest.raises(InputError, match="shape"):

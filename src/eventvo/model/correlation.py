@@ -20,6 +20,10 @@ How it is computed (pure torch, no custom kernel):
   land further apart take the general path, one D x D window per pixel. Both give the same
   values; the shared window gathers about 4x fewer feature vectors, which is what costs on a CPU.
 - Edges are processed in chunks so that the gathered windows stay below ``chunk_bytes``.
+- Without gradients on a CPU (the tracker), a numba kernel computes the same values in one pass:
+  per patch pixel the D x D dots straight from the feature map, then the interpolation, with no
+  gathered windows at all. The torch ops above spend most of their time moving those windows and
+  in per-op overhead on the tracker's graphs of a few thousand edges, not in arithmetic.
 
 Layout of one edge's output (length levels x (2r+1)² x P²), outermost first:
 o_x, o_y, patch row, patch column, level -- the layout the official update operator expects.
@@ -29,6 +33,10 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+import math
+
+import numba
+import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import Tensor
@@ -70,6 +78,7 @@ def correlation(
     levels: Sequence[int] = (1, 4),
     chunk_bytes: int = CHUNK_BYTES,
     spread: int = SPREAD,
+    kernel: str = "auto",
 ) -> Tensor:
     """Correlation features of every edge.
 
@@ -86,6 +95,8 @@ def correlation(
             own patch features, E x P² x C, are gathered in full).
         spread: largest spread of an edge's window corners that uses one shared window
             (negative: every edge takes the per-pixel path; the values are the same).
+        kernel: ``"torch"`` (differentiable, any device), ``"numba"`` (float32 CPU tensors, no
+            gradient) or ``"auto"``: numba where it applies, torch elsewhere. Same values.
 
     Returns:
         (B, E, L * (2r+1)² * P²), flattened as o_x, o_y, patch row, patch column, level.
@@ -93,6 +104,14 @@ def correlation(
     """
     if len(pyramid) != len(levels):
         raise ValueError(f"{len(pyramid)} pyramid levels for {len(levels)} pooling factors")
+    if kernel not in ("auto", "torch", "numba"):
+        raise ValueError(f"unknown correlation kernel {kernel!r}; expected 'auto', 'torch' or 'numba'")
+    tensors = (gmap, coords, *pyramid)
+    numba_fits = all(t.device.type == "cpu" and t.dtype == torch.float32 for t in tensors) and not (
+        torch.is_grad_enabled() and any(t.requires_grad for t in tensors)
+    )
+    if kernel == "numba" and not numba_fits:
+        raise ValueError("the numba correlation takes float32 CPU tensors without gradient")
     b, e = coords.shape[:2]
     c, p = gmap.shape[2], gmap.shape[-1]
     n = pyramid[0].shape[1]
@@ -100,8 +119,9 @@ def correlation(
     frame = (torch.arange(b, device=coords.device)[:, None] * n + jj[None]).reshape(-1)
     feats = gmap[:, kk].flatten(3).transpose(2, 3).reshape(b * e, p * p, c)
     xy = coords.flatten(3).transpose(2, 3).reshape(b * e, p * p, 2)
+    level = _numba_level if kernel == "numba" or (kernel == "auto" and numba_fits) else _level
     out = [
-        _level(feats, fm.reshape(-1, fm.shape[-3], fm.shape[-2], c), xy / lvl, frame, radius, chunk_bytes, spread)
+        level(feats, fm.reshape(-1, fm.shape[-3], fm.shape[-2], c), xy / lvl, frame, radius, chunk_bytes, spread)
         for fm, lvl in zip(pyramid, levels)
     ]
     return torch.stack(out, dim=-1).reshape(b, e, len(levels) * (2 * radius + 1) ** 2 * p * p)
@@ -152,6 +172,67 @@ def _level(
     if not chunks:
         return g.new_zeros(0, d - 1, d - 1, pp)
     return torch.cat(chunks) if len(chunks) > 1 else chunks[0]
+
+
+def _numba_level(
+    g: Tensor, fmap: Tensor, xy: Tensor, frame: Tensor, radius: int, chunk_bytes: int, spread: int
+) -> Tensor:
+    """:func:`_level` by the numba kernel (same arguments and result; no chunks are needed)."""
+    e, pp = g.shape[:2]
+    out = np.empty((e, 2 * radius + 1, 2 * radius + 1, pp), dtype=np.float32)
+    if e:
+        _correlation_kernel(
+            np.ascontiguousarray(g.numpy()), np.ascontiguousarray(fmap.numpy()),
+            np.ascontiguousarray(xy.numpy()), frame.numpy().astype(np.int64), radius, out,
+        )
+    return torch.from_numpy(out)
+
+
+# Serial: numba's parallel threads spin after each call and took the cores from torch's own ops
+# (the whole tracker ran 4x slower). Fast-math without "no NaNs", which would fold the NaN test
+# below away; "reassoc" lets the channel sums vectorise.
+@numba.njit(fastmath={"nsz", "arcp", "contract", "afn", "reassoc"}, cache=True, nogil=True)
+def _correlation_kernel(g, fmap, xy, frame, radius, out):  # pragma: no cover - compiled
+    """out[e, o_x, o_y, p]: bilinear correlation of pixel p of edge e at offset (o_x, o_y) - r.
+
+    g (E, P², C), fmap (F, h, w, C), xy (E, P², 2) float32; frame (E,) int64; pixels outside the
+    map count as zero, as in :func:`_interpolate`.
+    """
+    e_count, pp, c = g.shape
+    h, w = fmap.shape[1], fmap.shape[2]
+    d = 2 * radius + 2
+    for e in range(e_count):
+        f = frame[e]
+        dots = np.empty((d, d), dtype=np.float32)
+        for p in range(pp):
+            x = xy[e, p, 0]
+            y = xy[e, p, 1]
+            if math.isnan(x) or math.isnan(y):  # propagated, as the torch path does
+                out[e, :, :, p] = np.nan
+                continue
+            if not (abs(x) < 1e6 and abs(y) < 1e6):  # far outside (and no integer overflow)
+                out[e, :, :, p] = 0.0
+                continue
+            x0 = math.floor(x)
+            y0 = math.floor(y)
+            fx = np.float32(x - x0)
+            fy = np.float32(y - y0)
+            cx = int(x0) - radius
+            cy = int(y0) - radius
+            for a in range(d):
+                yy = cy + a
+                for b in range(d):
+                    xx = cx + b
+                    acc = np.float32(0.0)
+                    if 0 <= yy < h and 0 <= xx < w:
+                        for k in range(c):
+                            acc += g[e, p, k] * fmap[f, yy, xx, k]
+                    dots[a, b] = acc
+            for ox in range(d - 1):
+                for oy in range(d - 1):
+                    top = (1 - fx) * dots[oy, ox] + fx * dots[oy, ox + 1]
+                    bottom = (1 - fx) * dots[oy + 1, ox] + fx * dots[oy + 1, ox + 1]
+                    out[e, ox, oy, p] = (1 - fy) * top + fy * bottom
 
 
 def _interpolate(dots: Tensor, corner: Tensor, frac: Tensor, h: int, w: int) -> Tensor:

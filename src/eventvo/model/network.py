@@ -183,6 +183,7 @@ class DEVONet(nn.Module):
         jj: Tensor,
         chunk_bytes: int = CHUNK_BYTES,
         spread: int = SPREAD,
+        kernel: str = "auto",
     ) -> Tensor:
         """Correlation features (B, E, corr_dim) with this network's radius and levels.
 
@@ -199,6 +200,7 @@ class DEVONet(nn.Module):
             levels=cfg.corr_levels,
             chunk_bytes=chunk_bytes,
             spread=spread,
+            kernel=kernel,
         )
 
 

@@ -37,6 +37,7 @@ from ..errors import CheckpointError, ConfigError, InputError
 from ..fileio import atomic_path
 from ..model.checkpoint import load_checkpoint, save_checkpoint
 from ..model.network import DEVONet
+from ..model.widen import can_widen, widen
 from .config import TrainConfig
 from .dataset import ClipDataset, StepSampler, find_sequences
 from .ddp import DistContext, init_distributed, mean_over_processes, shutdown, wrap
@@ -147,8 +148,7 @@ class Trainer:
         torch.manual_seed(config.run.seed)
         network = DEVONet(config.model)
         if config.run.init is not None:
-            loaded, _ = load_checkpoint(config.run.init, config=config.model)
-            network.load_state_dict(loaded.state_dict())
+            network.load_state_dict(_initial_weights(config).state_dict())
         self.network = network.to(self.device).train()
         if config.unroll.revisions == "direct" and config.loss.confidence_weight == 0:
             # Without BA or the confidence loss nothing uses the confidences: frozen, so that DDP
@@ -379,6 +379,16 @@ class _Mean:
         out = {k: v / self.counts[k] for k, v in self.sums.items()}
         self.sums, self.counts = {}, {}
         return out
+
+
+def _initial_weights(config: TrainConfig) -> DEVONet:
+    """The network of ``run.init``, widened to ``model`` where it is a narrower one."""
+    loaded, _ = load_checkpoint(config.run.init)
+    if loaded.config != config.model and can_widen(loaded.config, config.model):
+        return widen(loaded, config.model)
+    # Any other difference: loading into the configured size reports what does not fit.
+    loaded, _ = load_checkpoint(config.run.init, config=config.model)
+    return loaded
 
 
 def _progress(total: int, initial: int):

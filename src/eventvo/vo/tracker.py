@@ -158,8 +158,9 @@ class Tracker:
         self.device = torch.device("cpu" if device is None else device)
         self.source = source
         self.calib = calib
-        self._undistorter = undistorter_for(calib)
-        self.camera = cam = calib if self._undistorter is None else self._undistorter.pinhole
+        # The same camera as undistorter_for's, without its rectification map (a full-sensor
+        # undistortion): only track_events needs that, and builds it on first use.
+        self.camera = cam = new_pinhole(calib, 0.0) if calib.is_distorted else calib
         self._crop = 1 if (cfg.crop_346 and cam.width == 346) else 0
         self.image_size = (cam.height, cam.width - 2 * self._crop)
         self.intrinsics = torch.tensor(
@@ -212,7 +213,7 @@ class Tracker:
         :meth:`finish`. Raw events of a distorted camera are undistorted first.
         """
         if self._stream is None:
-            self._stream = _EventWindows(self.calib, self._undistorter, int(round(self.config.window_ms * 1000)),
+            self._stream = _EventWindows(self.calib, undistorter_for(self.calib), int(round(self.config.window_ms * 1000)),
                                          self.source.bins)
         return [self.track(t, v) for t, v in self._stream.push(events)]
 
