@@ -163,3 +163,6 @@ def test_auto_kernel_keeps_gradients():
     assert gmap.grad is not None and gmap.grad.abs().sum() > 0
     with pytest.raises(ValueError, match="without gradient"):
         correlation(gmap, pyramid(fmap.float()), coords.float(), kk, jj, kernel="numba")
+    with torch.no_grad():  # a network's weights under no_grad: the numba path
+        fast = correlation(gmap, pyramid(fmap.float()), coords.float(), kk, jj, kernel="numba")
+    torch.testing.assert_close(fast, out.detach(), rtol=1e-4, atol=1e-4)

@@ -6,7 +6,7 @@ dot product of the pixel's matching feature with frame j's feature map sampled b
 (x + o_x, y + o_y), pixels outside the map counting as zero. This is done at every pyramid level
 (level l: the features average-pooled l x l, coordinates divided by l).
 
-How it is computed (pure torch, no custom kernel):
+How it is computed (torch, with a numba kernel for CPU inference, last item):
 
 - Instead of sampling (2r+1)² bilinear points per pixel, the dot products are taken with the
   integer D x D window (D = 2r+2) whose corner is (floor(x) - r, floor(y) - r); the (2r+1)²
@@ -31,9 +31,8 @@ o_x, o_y, patch row, patch column, level -- the layout the official update opera
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-
 import math
+from collections.abc import Sequence
 
 import numba
 import numpy as np
@@ -182,8 +181,8 @@ def _numba_level(
     out = np.empty((e, 2 * radius + 1, 2 * radius + 1, pp), dtype=np.float32)
     if e:
         _correlation_kernel(
-            np.ascontiguousarray(g.numpy()), np.ascontiguousarray(fmap.numpy()),
-            np.ascontiguousarray(xy.numpy()), frame.numpy().astype(np.int64), radius, out,
+            np.ascontiguousarray(g.detach().numpy()), np.ascontiguousarray(fmap.detach().numpy()),
+            np.ascontiguousarray(xy.detach().numpy()), frame.numpy().astype(np.int64), radius, out,
         )
     return torch.from_numpy(out)
 

@@ -384,9 +384,12 @@ class _Mean:
 def _initial_weights(config: TrainConfig) -> DEVONet:
     """The network of ``run.init``, widened to ``model`` where it is a narrower one."""
     loaded, _ = load_checkpoint(config.run.init)
-    if loaded.config != config.model and can_widen(loaded.config, config.model):
+    if loaded.config == config.model:
+        return loaded
+    if can_widen(loaded.config, config.model):
         return widen(loaded, config.model)
-    # Any other difference: loading into the configured size reports what does not fit.
+    # Any other difference (e.g. sampling settings, or an official file's inferred config):
+    # the weights loaded into the configured size, which reports what does not fit.
     loaded, _ = load_checkpoint(config.run.init, config=config.model)
     return loaded
 
