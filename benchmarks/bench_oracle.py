@@ -62,7 +62,7 @@ def main() -> None:
                                                           far_weight=args.far_weight, exact_frames=args.exact_frames)
         wall = time.perf_counter() - start
         s = tracker.stats
-        m = evaluate(trajectory, seq.groundtruth, lost=s.reinitializations > 0 or not s.initialized).metrics
+        m = evaluate(trajectory, seq.groundtruth, lost=s.lost).metrics
         ate = "--" if m.ate_path_pct is None else f"{m.ate_path_pct:.3f}"
         ident = "--" if m.identity_path_pct is None else f"{m.identity_path_pct:.2f}"
         rot = "--" if m.rot_rmse_deg is None else f"{m.rot_rmse_deg:.3f}"

@@ -11,7 +11,7 @@ import torch
 from eventvo import InputError, TrackingError
 from eventvo.eval import evaluate
 from eventvo.events import EventArray, fixed_duration, voxel_grid
-from eventvo.vo import NetworkSource, Tracker, UpdateSource, VOConfig, undistorter_for
+from eventvo.vo import NetworkSource, Tracker, TrackerStats, UpdateSource, VOConfig, rectified_camera, undistorter_for
 from eventvo.vo import tracker as tracker_module
 
 from vo_fixtures import rendered_sequence, tiny_model
@@ -285,6 +285,8 @@ def test_a_tracker_of_a_distorted_camera_builds_its_rectification_map_only_for_r
     distorted = dataclasses.replace(small.calib, distortion_model="radtan", distortion=(-0.2, 0.05, 0.0, 0.0))
     tracker = Tracker(tiny_model(), distorted, dataclasses.replace(RANDOM_NET, window_ms=40.0), seed=3)
     assert not built
+    assert tracker.camera == rectified_camera(distorted) == undistorter_for(distorted).pinhole
+    built.clear()
     tracker.track_events(_random_events(small.calib, 2000, 1))
     assert len(built) == 1
 
@@ -318,3 +320,9 @@ def test_crop_of_346_wide_sensors():
     np.testing.assert_allclose(tracker.intrinsics.numpy(), np.array([200, 200, 171, 130]) / 4)
     off = Tracker(tiny_model(), calib, dataclasses.replace(RANDOM_NET, crop_346=False))
     assert off.image_size == (260, 346)
+
+
+def test_a_run_counts_as_lost_if_it_never_started_or_was_reinitialised():
+    assert TrackerStats().lost
+    assert not TrackerStats(initialized=True).lost
+    assert TrackerStats(initialized=True, reinitializations=1).lost

@@ -233,8 +233,7 @@ def run_trial(bench: Benchmark, sequence: str, trial: int, factory: SourceFactor
         return record
     write_tum(traj, folder / f"trial_{trial}.txt")
     stats = tracker.stats
-    lost = stats.reinitializations > 0 or not stats.initialized
-    metrics = evaluate(traj, spec.groundtruth, bench.eval_config, lost=lost).metrics
+    metrics = evaluate(traj, spec.groundtruth, bench.eval_config, lost=stats.lost).metrics
     record.update(failed=metrics.failed, reason="; ".join(metrics.failure_reasons), metrics=metrics.to_dict(),
                   trajectory=f"trial_{trial}.txt", stats={**dataclasses.asdict(stats), "keyframes": stats.keyframes},
                   wall_s=wall)

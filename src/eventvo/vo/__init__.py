@@ -17,7 +17,7 @@ from .graph import PatchGraph
 from .history import PoseHistory
 from .motion import predict_pose, relative_pose
 from .sources import Edges, NetworkSource, OracleSource, UpdateSource
-from .tracker import STATUSES, PoseEstimate, Report, Tracker, TrackerStats, undistorter_for
+from .tracker import STATUSES, PoseEstimate, Report, Tracker, TrackerStats, rectified_camera, undistorter_for
 
 __all__ = [
     "BUNDLED_WEIGHTS",
@@ -47,6 +47,7 @@ __all__ = [
     "relative_pose",
     "track_file",
     "track_recording",
+    "rectified_camera",
     "undistorter_for",
     "voxel_stream",
     "write_ply",

@@ -109,6 +109,12 @@ class TrackerStats:
         """Frames kept as keyframes (frames minus those the keyframe test removed)."""
         return self.frames - self.keyframes_removed
 
+    @property
+    def lost(self) -> bool:
+        """Tracking was lost at some point (re-initialised) or never started: what the metrics
+        count as a failed run (``evaluate(..., lost=)``)."""
+        return self.reinitializations > 0 or not self.initialized
+
 
 @dataclass(frozen=True)
 class Report:
@@ -121,11 +127,17 @@ class Report:
     message: str
 
 
+def rectified_camera(calib: Calibration) -> Calibration:
+    """The camera the tracker works in: for a distorted one the pinhole camera the paper's
+    preprocessing chose (alpha 0), else the camera itself."""
+    return new_pinhole(calib, 0.0) if calib.is_distorted else calib
+
+
 def undistorter_for(calib: Calibration) -> Undistorter | None:
-    """Undistortion into the pinhole camera the paper's preprocessing chose (alpha 0), or None."""
+    """Undistortion into :func:`rectified_camera`, or None for an undistorted camera."""
     if not calib.is_distorted:
         return None
-    return Undistorter(calib, new_pinhole(calib, 0.0))
+    return Undistorter(calib, rectified_camera(calib))
 
 
 class Tracker:
@@ -136,7 +148,7 @@ class Tracker:
             :class:`~eventvo.vo.sources.NetworkSource`) or any :class:`UpdateSource`.
         calib: the camera. Without distortion, the intrinsics of the voxel grids (their size is
             the calibration's). With distortion, the tracker works in the pinhole camera that
-            :func:`undistorter_for` gives (``tracker.camera``), as the file pipeline does:
+            :func:`rectified_camera` gives (``tracker.camera``), as the file pipeline does:
             :meth:`track_events` undistorts raw events into it, and grids given to :meth:`track`
             must have been undistorted into it.
         config: tracker settings (default: the paper's).
@@ -158,9 +170,9 @@ class Tracker:
         self.device = torch.device("cpu" if device is None else device)
         self.source = source
         self.calib = calib
-        # The same camera as undistorter_for's, without its rectification map (a full-sensor
-        # undistortion): only track_events needs that, and builds it on first use.
-        self.camera = cam = new_pinhole(calib, 0.0) if calib.is_distorted else calib
+        # Not undistorter_for(calib).pinhole: its rectification map costs a full-sensor
+        # undistortion, and only track_events needs it (built there on first use).
+        self.camera = cam = rectified_camera(calib)
         self._crop = 1 if (cfg.crop_346 and cam.width == 346) else 0
         self.image_size = (cam.height, cam.width - 2 * self._crop)
         self.intrinsics = torch.tensor(
@@ -507,4 +519,5 @@ def _concat(chunks: list[EventArray]) -> EventArray:
     )
 
 
-__all__ = ["MAX_REPORTS", "PoseEstimate", "Report", "STATUSES", "Tracker", "TrackerStats", "undistorter_for"]
+__all__ = ["MAX_REPORTS", "PoseEstimate", "Report", "STATUSES", "Tracker", "TrackerStats", "rectified_camera",
+           "undistorter_for"]
