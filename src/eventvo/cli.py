@@ -245,7 +245,7 @@ def _add_simulate(p: argparse.ArgumentParser) -> None:
 def _cmd_simulate(args: argparse.Namespace) -> int:
     import dataclasses
 
-    from tqdm import tqdm
+    from .progress import progress_bar
 
     from .config import load_yaml
     from .errors import ConfigError
@@ -284,8 +284,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         config = dataclasses.replace(base, **over)
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
-    with tqdm(total=num * config.duration_s, unit="s", desc="simulating", unit_scale=False,
-              bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} s [{elapsed}<{remaining}]") as bar:
+    with progress_bar(num * config.duration_s, unit="s", desc="simulating",
+                      bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} s [{elapsed}<{remaining}]") as bar:
         paths = simulate_many(config, args.out_dir, num, workers, progress=bar.update)
         bar.n = bar.total  # the per-step increments are floats; show the end exactly
     for path in paths:
@@ -313,7 +313,7 @@ def _add_train(p: argparse.ArgumentParser) -> None:
 def _cmd_train(args: argparse.Namespace) -> int:
     import dataclasses
 
-    from tqdm import tqdm
+    from .progress import progress_bar
 
     from .errors import ConfigError
     from .train import Trainer, load_train_config, simulate_training_set
@@ -342,7 +342,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
         if args.simulate < 1:
             raise ConfigError(f"--simulate must be >= 1, got {args.simulate}")
         folder = config.data.paths[0]
-        with tqdm(total=args.simulate * 4.0, unit="s", desc=f"simulating into {folder}") as bar:
+        with progress_bar(args.simulate * 4.0, unit="s", desc=f"simulating into {folder}") as bar:
             simulate_training_set(folder, args.simulate, progress=bar.update)
     trainer = Trainer(config, resume=args.resume, progress=not args.no_progress)
     result = trainer.fit()
@@ -411,11 +411,11 @@ def _track_with_ground_truth_flow(path, config, device, seed: int):
 
 def _track_with_progress(source, model, config, device, seed: int, quiet: bool, **options):
     """:func:`eventvo.vo.track_file` with a progress bar (grids/s)."""
-    from tqdm import tqdm
+    from .progress import progress_bar
 
     from .vo import track_file
 
-    bar = tqdm(total=0, unit="grid", desc="tracking", disable=quiet, dynamic_ncols=True)
+    bar = progress_bar(0, unit="grid", desc="tracking", disable=quiet)
 
     def on_windows(n: int) -> None:
         bar.total = n
@@ -528,7 +528,7 @@ def _add_demo(p: argparse.ArgumentParser) -> None:
 def _cmd_demo(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from tqdm import tqdm
+    from .progress import progress_bar
 
     from .errors import InputError
     from .vo.demo import DEMO_SEQUENCE, demo_path, demo_sequence
@@ -542,8 +542,8 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     seq = DEMO_SEQUENCE
     if args.refresh or not demo_path(seq).is_file():
         total = seq.duration_s
-        with tqdm(total=total, unit="s", desc=f"simulating the demo sequence (once, into {demo_path(seq).parent})",
-                  disable=args.quiet, bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} s [{elapsed}<{remaining}]") as bar:
+        with progress_bar(total, unit="s", desc=f"simulating the demo sequence (once, into {demo_path(seq).parent})",
+                          disable=args.quiet, bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} s [{elapsed}<{remaining}]") as bar:
             path, _ = demo_sequence(seq, refresh=args.refresh, progress=lambda t_us: bar.update(t_us / 1e6 - bar.n))
             bar.n = bar.total  # the increments are floats; show the end exactly
     else:

@@ -395,13 +395,9 @@ def _initial_weights(config: TrainConfig) -> DEVONet:
 
 
 def _progress(total: int, initial: int):
-    import sys
+    from ..progress import progress_bar
 
-    from tqdm import tqdm
-
-    tty = sys.stderr.isatty()
-    return tqdm(total=total, initial=initial, unit="step", desc="training", dynamic_ncols=tty,
-                mininterval=1.0 if tty else 60.0, smoothing=0.05)
+    return progress_bar(total, initial=initial, unit="step", desc="training", smoothing=0.05)
 
 
 def _write_line(bar, step: int, metrics: dict[str, float]) -> None:
