@@ -158,11 +158,39 @@ def test_numba_and_torch_kernels_agree_on_a_tracker_sized_graph():
 def test_auto_kernel_keeps_gradients():
     gmap, fmap, coords, kk, jj = make_inputs(4)
     gmap = gmap.float().requires_grad_(True)
-    out = correlation(gmap, pyramid(fmap.float()), coords.float(), kk, jj)  # auto: the torch path
+    out = correlation(gmap, pyramid(fmap.float()), coords.float(), kk, jj, kernel="torch")
     out.sum().backward()
     assert gmap.grad is not None and gmap.grad.abs().sum() > 0
-    with pytest.raises(ValueError, match="without gradient"):
-        correlation(gmap, pyramid(fmap.float()), coords.float(), kk, jj, kernel="numba")
+    moving = coords.float().requires_grad_(True)
+    with pytest.raises(ValueError, match="coordinates without gradient"):
+        correlation(gmap, pyramid(fmap.float()), moving, kk, jj, kernel="numba")
+    moving_out = correlation(gmap, pyramid(fmap.float()), moving, kk, jj)  # auto: torch, for the coordinates
+    moving_out.sum().backward()
+    assert moving.grad is not None and moving.grad.abs().sum() > 0
     with torch.no_grad():  # a network's weights under no_grad: the numba path
         fast = correlation(gmap, pyramid(fmap.float()), coords.float(), kk, jj, kernel="numba")
     torch.testing.assert_close(fast, out.detach(), rtol=1e-4, atol=1e-4)
+
+
+@pytest.mark.parametrize("radius,levels", [(3, (1, 4)), (2, (1, 4)), (0, (1,))])
+def test_numba_backward_matches_torch(radius, levels):
+    """Gradients of the patch features and of the feature maps (through the pyramid) from the
+    numba backward kernel against autograd through the torch path; NaN and far-away pixels, and
+    windows partly outside the map, included."""
+    gmap, fmap, coords, kk, jj = make_inputs(radius + 30, b=2, n=3, m=6, e=40, c=8, h=12, w=16)
+    coords = coords.float()
+    coords[0, 3, 0, 1, 1] = float("nan")
+    coords[1, 5] = 1e30
+    gen = torch.Generator().manual_seed(7)
+    grads = {}
+    for kernel in ("torch", "numba"):
+        g = gmap.float().requires_grad_(True)
+        f = fmap.float().requires_grad_(True)
+        out = correlation(g, pyramid(f, levels), coords, kk, jj, radius=radius, levels=levels, kernel=kernel)
+        weights = torch.randn(out.shape, generator=gen) if kernel == "torch" else weights
+        keep = torch.isfinite(out)  # NaN pixels: no gradient to compare
+        (torch.where(keep, out, 0) * weights).sum().backward()
+        grads[kernel] = (g.grad, f.grad)
+    for a, b in zip(grads["torch"], grads["numba"]):
+        assert torch.isfinite(b).all() and b.abs().sum() > 0
+        torch.testing.assert_close(b, torch.nan_to_num(a), rtol=1e-4, atol=1e-4)

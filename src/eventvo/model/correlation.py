@@ -6,7 +6,7 @@ dot product of the pixel's matching feature with frame j's feature map sampled b
 (x + o_x, y + o_y), pixels outside the map counting as zero. This is done at every pyramid level
 (level l: the features average-pooled l x l, coordinates divided by l).
 
-How it is computed (torch, with a numba kernel for CPU inference, last item):
+How it is computed (torch, with numba kernels on a CPU, last item):
 
 - Instead of sampling (2r+1)² bilinear points per pixel, the dot products are taken with the
   integer D x D window (D = 2r+2) whose corner is (floor(x) - r, floor(y) - r); the (2r+1)²
@@ -20,10 +20,12 @@ How it is computed (torch, with a numba kernel for CPU inference, last item):
   land further apart take the general path, one D x D window per pixel. Both give the same
   values; the shared window gathers about 4x fewer feature vectors, which is what costs on a CPU.
 - Edges are processed in chunks so that the gathered windows stay below ``chunk_bytes``.
-- Without gradients on a CPU (the tracker), a numba kernel computes the same values in one pass:
-  per patch pixel the D x D dots straight from the feature map, then the interpolation, with no
-  gathered windows at all. The torch ops above spend most of their time moving those windows and
-  in per-op overhead on the tracker's graphs of a few thousand edges, not in arithmetic.
+- On a CPU with float32 tensors, numba kernels compute the same values in one pass: per patch
+  pixel the D x D dots straight from the feature map, then the interpolation, with no gathered
+  windows at all; a second kernel is its backward (gradients of the patch features and the
+  feature maps, not of the coordinates, which the tracker and the BA unroll of training pass in
+  detached). The torch ops above spend most of their time moving those windows and in per-op
+  overhead on graphs of a few thousand edges, not in arithmetic.
 
 Layout of one edge's output (length levels x (2r+1)² x P²), outermost first:
 o_x, o_y, patch row, patch column, level -- the layout the official update operator expects.
@@ -44,6 +46,8 @@ from torch import Tensor
 CHUNK_BYTES = 32 * 2**20
 #: Largest spread (pixels) of an edge's window corners that still uses one shared window.
 SPREAD = 4
+#: Pixels with a coordinate at least this far from the origin (px at their level) read zeros.
+FAR_PX = 1e6
 
 
 def pyramid(fmap: Tensor, levels: Sequence[int] = (1, 4)) -> list[Tensor]:
@@ -94,12 +98,13 @@ def correlation(
             own patch features, E x P² x C, are gathered in full).
         spread: largest spread of an edge's window corners that uses one shared window
             (negative: every edge takes the per-pixel path; the values are the same).
-        kernel: ``"torch"`` (differentiable, any device), ``"numba"`` (float32 CPU tensors, no
-            gradient) or ``"auto"``: numba where it applies, torch elsewhere. Same values.
+        kernel: ``"torch"`` (any device), ``"numba"`` (float32 CPU tensors, coordinates without
+            gradient) or ``"auto"``: numba where it applies, torch elsewhere. Same values and
+            gradients.
 
     Returns:
         (B, E, L * (2r+1)² * P²), flattened as o_x, o_y, patch row, patch column, level.
-        Differentiable w.r.t. ``gmap``, ``pyramid`` and ``coords``.
+        Differentiable w.r.t. ``gmap`` and ``pyramid``, and with the torch kernel ``coords``.
     """
     if len(pyramid) != len(levels):
         raise ValueError(f"{len(pyramid)} pyramid levels for {len(levels)} pooling factors")
@@ -107,10 +112,10 @@ def correlation(
         raise ValueError(f"unknown correlation kernel {kernel!r}; expected 'auto', 'torch' or 'numba'")
     tensors = (gmap, coords, *pyramid)
     numba_fits = all(t.device.type == "cpu" and t.dtype == torch.float32 for t in tensors) and not (
-        torch.is_grad_enabled() and any(t.requires_grad for t in tensors)
+        torch.is_grad_enabled() and coords.requires_grad
     )
     if kernel == "numba" and not numba_fits:
-        raise ValueError("the numba correlation takes float32 CPU tensors without gradient")
+        raise ValueError("the numba correlation takes float32 CPU tensors and coordinates without gradient")
     b, e = coords.shape[:2]
     c, p = gmap.shape[2], gmap.shape[-1]
     n = pyramid[0].shape[1]
@@ -144,6 +149,13 @@ def _level(
     e, pp = g.shape[:2]
     d = 2 * radius + 2
     flat = fmap.reshape(-1, c)
+    # NaN coordinates give NaN outputs, coordinates beyond FAR_PX (or infinite) zeros, as in the
+    # numba kernel; both are first moved to one position far outside the map, where no window
+    # index overflows (such an edge's pixels spread too far for the shared window).
+    nan = torch.isnan(xy).any(dim=-1)  # (E, P²)
+    far = ~(xy.abs() < FAR_PX).all(dim=-1)
+    if bool(far.any()):
+        xy = torch.where(far[..., None], torch.full_like(xy, -FAR_PX), xy)
     corner = xy.detach().floor()
     frac = (xy - corner).to(g.dtype)
     corner = corner.long() - radius  # (E, P², 2): top-left pixel of each D x D window
@@ -170,21 +182,48 @@ def _level(
         chunks.append(_interpolate(dots, corner[sl], frac[sl], h, w))
     if not chunks:
         return g.new_zeros(0, d - 1, d - 1, pp)
-    return torch.cat(chunks) if len(chunks) > 1 else chunks[0]
+    out = torch.cat(chunks) if len(chunks) > 1 else chunks[0]
+    return out.masked_fill(nan[:, None, None, :], float("nan")) if bool(nan.any()) else out
 
 
 def _numba_level(
     g: Tensor, fmap: Tensor, xy: Tensor, frame: Tensor, radius: int, chunk_bytes: int, spread: int
 ) -> Tensor:
-    """:func:`_level` by the numba kernel (same arguments and result; no chunks are needed)."""
-    e, pp = g.shape[:2]
-    out = np.empty((e, 2 * radius + 1, 2 * radius + 1, pp), dtype=np.float32)
-    if e:
-        _correlation_kernel(
-            np.ascontiguousarray(g.detach().numpy()), np.ascontiguousarray(fmap.detach().numpy()),
-            np.ascontiguousarray(xy.detach().numpy()), frame.numpy().astype(np.int64), radius, out,
-        )
-    return torch.from_numpy(out)
+    """:func:`_level` by the numba kernels (same arguments and result; no chunks are needed;
+    ``xy`` gets no gradient)."""
+    return _NumbaLevel.apply(g, fmap, xy.detach(), frame, radius)
+
+
+class _NumbaLevel(torch.autograd.Function):
+    """One level by :func:`_correlation_kernel`, backward by :func:`_correlation_backward_kernel`."""
+
+    @staticmethod
+    def forward(ctx, g: Tensor, fmap: Tensor, xy: Tensor, frame: Tensor, radius: int) -> Tensor:
+        arrays = _numba_arrays(g, fmap, xy, frame)
+        e, pp = g.shape[:2]
+        out = np.empty((e, 2 * radius + 1, 2 * radius + 1, pp), dtype=np.float32)
+        if e:
+            _correlation_kernel(*arrays, radius, out)
+        ctx.save_for_backward(g, fmap, xy, frame)  # checked for in-place changes before backward
+        ctx.radius = radius
+        return torch.from_numpy(out)
+
+    @staticmethod
+    def backward(ctx, grad: Tensor) -> tuple[Tensor | None, ...]:
+        g, fmap, xy, frame = _numba_arrays(*ctx.saved_tensors)
+        grad_g, grad_fmap = np.zeros_like(g), np.zeros_like(fmap)
+        if len(g):
+            _correlation_backward_kernel(g, fmap, xy, frame, ctx.radius,
+                                         np.ascontiguousarray(grad.numpy()), grad_g, grad_fmap)
+        want_g, want_fmap = ctx.needs_input_grad[:2]
+        return (torch.from_numpy(grad_g) if want_g else None, torch.from_numpy(grad_fmap) if want_fmap else None,
+                None, None, None)
+
+
+def _numba_arrays(g: Tensor, fmap: Tensor, xy: Tensor, frame: Tensor) -> tuple[np.ndarray, ...]:
+    """The kernels' contiguous numpy views (copies where needed) of one level's inputs."""
+    return (np.ascontiguousarray(g.detach().numpy()), np.ascontiguousarray(fmap.detach().numpy()),
+            np.ascontiguousarray(xy.detach().numpy()), frame.numpy().astype(np.int64))
 
 
 # Serial: numba's parallel threads spin after each call and took the cores from torch's own ops
@@ -209,7 +248,7 @@ def _correlation_kernel(g, fmap, xy, frame, radius, out):  # pragma: no cover - 
             if math.isnan(x) or math.isnan(y):  # propagated, as the torch path does
                 out[e, :, :, p] = np.nan
                 continue
-            if not (abs(x) < 1e6 and abs(y) < 1e6):  # far outside (and no integer overflow)
+            if not (abs(x) < FAR_PX and abs(y) < FAR_PX):  # far outside (and no integer overflow)
                 out[e, :, :, p] = 0.0
                 continue
             x0 = math.floor(x)
@@ -232,6 +271,51 @@ def _correlation_kernel(g, fmap, xy, frame, radius, out):  # pragma: no cover - 
                     top = (1 - fx) * dots[oy, ox] + fx * dots[oy, ox + 1]
                     bottom = (1 - fx) * dots[oy + 1, ox] + fx * dots[oy + 1, ox + 1]
                     out[e, ox, oy, p] = (1 - fy) * top + fy * bottom
+
+
+@numba.njit(fastmath={"nsz", "arcp", "contract", "afn", "reassoc"}, cache=True, nogil=True)
+def _correlation_backward_kernel(g, fmap, xy, frame, radius, grad, grad_g, grad_fmap):  # pragma: no cover - compiled
+    """Adds to grad_g (E, P², C) and grad_fmap (F, h, w, C) the gradients of :func:`_correlation_kernel`
+    for the output gradient grad (E, 2r+1, 2r+1, P²). Pixels with NaN or far-away coordinates,
+    whose outputs do not depend on the features, get none.
+    """
+    e_count, pp, c = g.shape
+    h, w = fmap.shape[1], fmap.shape[2]
+    d = 2 * radius + 2
+    gd = np.empty((d, d), dtype=np.float32)
+    for e in range(e_count):
+        f = frame[e]
+        for p in range(pp):
+            x = xy[e, p, 0]
+            y = xy[e, p, 1]
+            if math.isnan(x) or math.isnan(y) or not (abs(x) < FAR_PX and abs(y) < FAR_PX):
+                continue
+            x0 = math.floor(x)
+            y0 = math.floor(y)
+            fx = np.float32(x - x0)
+            fy = np.float32(y - y0)
+            cx = int(x0) - radius
+            cy = int(y0) - radius
+            gd[:, :] = 0.0
+            for ox in range(d - 1):
+                for oy in range(d - 1):
+                    v = grad[e, ox, oy, p]
+                    gd[oy, ox] += (1 - fy) * (1 - fx) * v
+                    gd[oy, ox + 1] += (1 - fy) * fx * v
+                    gd[oy + 1, ox] += fy * (1 - fx) * v
+                    gd[oy + 1, ox + 1] += fy * fx * v
+            for a in range(d):
+                yy = cy + a
+                if not 0 <= yy < h:
+                    continue
+                for b in range(d):
+                    xx = cx + b
+                    if not 0 <= xx < w:
+                        continue
+                    s = gd[a, b]
+                    for k in range(c):
+                        grad_g[e, p, k] += s * fmap[f, yy, xx, k]
+                        grad_fmap[f, yy, xx, k] += s * g[e, p, k]
 
 
 def _interpolate(dots: Tensor, corner: Tensor, frac: Tensor, h: int, w: int) -> Tensor:
