@@ -183,3 +183,21 @@ def test_float32_follows_input_dtype():
     assert coords.dtype == torch.float32 and all(j.dtype == torch.float32 for j in jac)
     ref, _ = transform(poses.double(), patches.double(), intr.double(), ii, jj, kk)
     torch.testing.assert_close(coords.double()[valid], ref[valid], atol=1e-3, rtol=1e-4)
+
+
+def test_pair_table_and_per_edge_motions_agree():
+    """With more edges than frame pairs the relative motions come from a table of all pairs;
+    the same edges over a pose buffer padded to more pairs than edges take the per-edge path."""
+    poses, patches, intr, ii, jj, kk, _ = _scene(frames=4, patches=12)
+    assert len(ii) > 4 * 4
+    pad = 8  # 12 frames: 144 pairs > 48 edges
+    poses_pad = torch.cat([poses, poses[:, :1].expand(-1, pad, -1)], dim=1)
+    intr_pad = torch.cat([intr, intr[:, :1].expand(-1, pad, -1)], dim=1)
+    results = []
+    for p_, k_ in ((poses, intr), (poses_pad, intr_pad)):
+        p_ = p_.clone().requires_grad_(True)
+        coords, valid, jac = transform(p_, patches, k_, ii, jj, kk, jacobian=True)
+        coords.sum().backward()
+        results.append((coords, valid, *jac, p_.grad[:, :4]))
+    for a, b in zip(*results):
+        torch.testing.assert_close(a, b, rtol=1e-12, atol=1e-12)  # gradients: summed in another order

@@ -82,6 +82,23 @@ def relative_poses(poses: Tensor, ii: Tensor, jj: Tensor) -> Tensor:
     return se3_compose(poses[:, jj], se3_inverse(poses[:, ii]))
 
 
+def _edge_motions(poses: Tensor, ii: Tensor, jj: Tensor) -> tuple[Tensor, Tensor]:
+    """``G_ij`` (B, E, 7) of every edge and its rotation matrix (B, E, 3, 3).
+
+    With more edges than frame pairs (a patch graph: every patch of a frame meets the same few
+    frames) both are computed once per pair of the N frames and gathered per edge: the same
+    values, N² instead of E quaternion products.
+    """
+    n = poses.shape[1]
+    if ii.numel() <= n * n:
+        gij = relative_poses(poses, ii, jj)
+        return gij, quat_to_matrix(gij[..., 3:])
+    frames = torch.arange(n, device=ii.device)
+    table = relative_poses(poses, frames.repeat(n), frames.repeat_interleave(n))  # pair j * N + i
+    pair = jj * n + ii
+    return table[:, pair], quat_to_matrix(table[..., 3:])[:, pair]
+
+
 def _row_times_adjoint(row: list[Tensor], r: list[Tensor], t: list[Tensor]) -> list[Tensor]:
     """``row @ Ad(G)`` for a Jacobian row ``(a, b)`` (6 components) and G = (R, t) given by its
     9 row-major rotation entries and 3 translation components: ``(a R, (b + a x t) R)``."""
@@ -158,8 +175,7 @@ def transform(
     """
     # Component-wise arithmetic on (B, E[, P, P]) tensors: on CPU, batched 3 x 3 products and
     # stacking along a last dimension of size 3 or 4 cost several times more than the maths.
-    gij = relative_poses(poses, ii, jj)
-    rot = quat_to_matrix(gij[..., 3:])
+    gij, rot = _edge_motions(poses, ii, jj)
     if translation_only:
         rot = torch.eye(3, dtype=rot.dtype, device=rot.device).expand_as(rot)
     r = list(rot.flatten(-2).unbind(dim=-1))
