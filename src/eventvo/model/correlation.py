@@ -226,6 +226,14 @@ def _numba_arrays(g: Tensor, fmap: Tensor, xy: Tensor, frame: Tensor) -> tuple[n
             np.ascontiguousarray(xy.detach().numpy()), frame.numpy().astype(np.int64))
 
 
+@numba.njit(inline="always", cache=True)
+def _window(x, y, radius):  # pragma: no cover - compiled
+    """Bilinear fractions fx, fy and the top-left pixel cx, cy of the (2r+2)² window at (x, y)."""
+    x0 = math.floor(x)
+    y0 = math.floor(y)
+    return np.float32(x - x0), np.float32(y - y0), int(x0) - radius, int(y0) - radius
+
+
 # Serial: numba's parallel threads spin after each call and took the cores from torch's own ops
 # (the whole tracker ran 4x slower). Fast-math without "no NaNs", which would fold the NaN test
 # below away; "reassoc" lets the channel sums vectorise.
@@ -251,12 +259,7 @@ def _correlation_kernel(g, fmap, xy, frame, radius, out):  # pragma: no cover - 
             if not (abs(x) < FAR_PX and abs(y) < FAR_PX):  # far outside (and no integer overflow)
                 out[e, :, :, p] = 0.0
                 continue
-            x0 = math.floor(x)
-            y0 = math.floor(y)
-            fx = np.float32(x - x0)
-            fy = np.float32(y - y0)
-            cx = int(x0) - radius
-            cy = int(y0) - radius
+            fx, fy, cx, cy = _window(x, y, radius)
             for a in range(d):
                 yy = cy + a
                 for b in range(d):
@@ -290,12 +293,7 @@ def _correlation_backward_kernel(g, fmap, xy, frame, radius, grad, grad_g, grad_
             y = xy[e, p, 1]
             if math.isnan(x) or math.isnan(y) or not (abs(x) < FAR_PX and abs(y) < FAR_PX):
                 continue
-            x0 = math.floor(x)
-            y0 = math.floor(y)
-            fx = np.float32(x - x0)
-            fy = np.float32(y - y0)
-            cx = int(x0) - radius
-            cy = int(y0) - radius
+            fx, fy, cx, cy = _window(x, y, radius)
             gd[:, :] = 0.0
             for ox in range(d - 1):
                 for oy in range(d - 1):
