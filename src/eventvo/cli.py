@@ -245,10 +245,9 @@ def _add_simulate(p: argparse.ArgumentParser) -> None:
 def _cmd_simulate(args: argparse.Namespace) -> int:
     import dataclasses
 
-    from .progress import progress_bar
-
     from .config import load_yaml
     from .errors import ConfigError
+    from .progress import progress_bar
     from .sim import SimConfig, simulate_many
 
     def number(text: str, option: str, kind: type, minimum: float):
@@ -313,9 +312,8 @@ def _add_train(p: argparse.ArgumentParser) -> None:
 def _cmd_train(args: argparse.Namespace) -> int:
     import dataclasses
 
-    from .progress import progress_bar
-
     from .errors import ConfigError
+    from .progress import progress_bar
     from .train import Trainer, load_train_config, simulate_training_set
 
     config = load_train_config(args.config)
@@ -412,7 +410,6 @@ def _track_with_ground_truth_flow(path, config, device, seed: int):
 def _track_with_progress(source, model, config, device, seed: int, quiet: bool, **options):
     """:func:`eventvo.vo.track_file` with a progress bar (grids/s)."""
     from .progress import progress_bar
-
     from .vo import track_file
 
     bar = progress_bar(0, unit="grid", desc="tracking", disable=quiet)
@@ -528,9 +525,8 @@ def _add_demo(p: argparse.ArgumentParser) -> None:
 def _cmd_demo(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from .progress import progress_bar
-
     from .errors import InputError
+    from .progress import progress_bar
     from .vo.demo import DEMO_SEQUENCE, demo_path, demo_sequence
 
     out = Path(args.out)
