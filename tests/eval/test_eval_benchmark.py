@@ -18,6 +18,7 @@ from eventvo.config import save_yaml
 from eventvo.errors import ConfigError, InputError, TrackingError
 from eventvo.eval import benchmark as bm
 from eventvo.eval.datasets import load_sequence
+from eventvo.eval.datasets._base import TrackerSettings
 from eventvo.model import DEVONet, ModelConfig, SamplingConfig, save_checkpoint
 from eventvo.sim import SimConfig, read_sequence, simulate_sequence
 from eventvo.sim.scene import SceneConfig
@@ -145,10 +146,12 @@ def test_other_benchmark_in_the_same_folder_is_refused(single, root):
 
 
 def test_dataset_settings_apply_on_top_of_the_config(root):
-    spec = load_sequence("simulated", root, SIMS[0].name)
+    simulated = load_sequence("simulated", root, SIMS[0].name)
     mine = dataclasses.replace(CONFIG, keyframe_threshold=3.0)
-    applied = bm.settings_config(mine, spec)
-    assert applied.keyframe_threshold == spec.settings.keyframe_threshold == 15.0
+    assert bm.settings_config(mine, simulated) == mine  # no prescribed threshold: the config's
+    rpg_like = dataclasses.replace(simulated, settings=TrackerSettings(keyframe_threshold=5.0))
+    applied = bm.settings_config(mine, rpg_like)
+    assert applied.keyframe_threshold == 5.0
     assert applied.patches_per_frame == mine.patches_per_frame
 
 

@@ -157,7 +157,9 @@ def _write_json(data: dict, path: Path) -> None:
 
 
 def settings_config(config: VOConfig, spec: SequenceSpec) -> VOConfig:
-    """``config`` with the dataset's keyframe threshold."""
+    """``config`` with the dataset's keyframe threshold (unchanged where the dataset has none)."""
+    if spec.settings.keyframe_threshold is None:
+        return config
     return dataclasses.replace(config, keyframe_threshold=spec.settings.keyframe_threshold)
 
 

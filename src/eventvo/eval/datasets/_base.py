@@ -95,13 +95,14 @@ class TrackerSettings:
     """The per-dataset settings of the paper (everything else is shared by all datasets).
 
     Attributes:
-        keyframe_threshold: mean optical flow (px) below which a keyframe is removed: 5 for RPG,
-            MVSEC and UZH-FPV, 25 for EDS, 15 elsewhere.
+        keyframe_threshold: mean optical flow (px, 1/4 resolution) below which a keyframe is
+            removed: 5 for RPG, MVSEC and UZH-FPV, 25 for EDS, 15 elsewhere; None keeps the VO
+            config's own (simulated sequences, which the paper does not prescribe).
         hot_pixel_sigma: remove voxel-grid pixels above mean + sigma * std (None: no filter).
         camera: which camera of a stereo rig is used (always the left one in the paper).
     """
 
-    keyframe_threshold: float = 15.0
+    keyframe_threshold: float | None = 15.0
     hot_pixel_sigma: float | None = None
     camera: str = "left"
 

@@ -22,7 +22,9 @@ from ._base import SequenceSpec, TrackerSettings, WindowRule, check_root, gt_spa
 
 NAME = "simulated"
 TITLE = "eventvo simulated sequences"
-SETTINGS = TrackerSettings(keyframe_threshold=15.0)
+# The config's threshold: the paper prescribes none for these sequences, and the compact
+# network's config sets its own (docs/design.md, "VO engine").
+SETTINGS = TrackerSettings(keyframe_threshold=None)
 PAPER_SEQUENCES: tuple[str, ...] = ()
 
 DEFAULT_WINDOW_US = 50_000
