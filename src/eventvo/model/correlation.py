@@ -123,12 +123,14 @@ def correlation(
     frame = (torch.arange(b, device=coords.device)[:, None] * n + jj[None]).reshape(-1)
     feats = gmap[:, kk].flatten(3).transpose(2, 3).reshape(b * e, p * p, c)
     xy = coords.flatten(3).transpose(2, 3).reshape(b * e, p * p, 2)
-    level = _numba_level if kernel == "numba" or (kernel == "auto" and numba_fits) else _level
-    out = [
-        level(feats, fm.reshape(-1, fm.shape[-3], fm.shape[-2], c), xy / lvl, frame, radius, chunk_bytes, spread)
-        for fm, lvl in zip(pyramid, levels)
-    ]
-    return torch.stack(out, dim=-1).reshape(b, e, len(levels) * (2 * radius + 1) ** 2 * p * p)
+    maps = [fm.reshape(-1, fm.shape[-3], fm.shape[-2], c) for fm in pyramid]
+    size = len(levels) * (2 * radius + 1) ** 2 * p * p
+    if kernel == "numba" or (kernel == "auto" and numba_fits):
+        # The kernels write the level-innermost layout directly (a stack along the last axis
+        # cost a quarter of the correlation's time in the tracker).
+        return _NumbaCorrelation.apply(feats, xy.detach(), frame, radius, tuple(levels), *maps).reshape(b, e, size)
+    out = [_level(feats, fm, xy / lvl, frame, radius, chunk_bytes, spread) for fm, lvl in zip(maps, levels)]
+    return torch.stack(out, dim=-1).reshape(b, e, size)
 
 
 def _level(
@@ -186,44 +188,51 @@ def _level(
     return out.masked_fill(nan[:, None, None, :], float("nan")) if bool(nan.any()) else out
 
 
-def _numba_level(
-    g: Tensor, fmap: Tensor, xy: Tensor, frame: Tensor, radius: int, chunk_bytes: int, spread: int
-) -> Tensor:
-    """:func:`_level` by the numba kernels (same arguments and result; no chunks are needed;
-    ``xy`` gets no gradient)."""
-    return _NumbaLevel.apply(g, fmap, xy.detach(), frame, radius)
+class _NumbaCorrelation(torch.autograd.Function):
+    """All levels by :func:`_correlation_kernel`, backward by :func:`_correlation_backward_kernel`.
 
-
-class _NumbaLevel(torch.autograd.Function):
-    """One level by :func:`_correlation_kernel`, backward by :func:`_correlation_backward_kernel`."""
+    Inputs: g (E, P², C) patch pixel features, xy (E, P², 2) level-1 coordinates (no gradient),
+    frame (E,), the radius, the pooling factor of every level, then one (F, h_l, w_l, C) map
+    per level. Output: (E, 2r+1 (o_x), 2r+1 (o_y), P², L).
+    """
 
     @staticmethod
-    def forward(ctx, g: Tensor, fmap: Tensor, xy: Tensor, frame: Tensor, radius: int) -> Tensor:
-        arrays = _numba_arrays(g, fmap, xy, frame)
+    def forward(ctx, g: Tensor, xy: Tensor, frame: Tensor, radius: int, levels: tuple[int, ...],
+                *maps: Tensor) -> Tensor:
+        ga, xya, fr = _numba_arrays(g, xy, frame)
         e, pp = g.shape[:2]
-        out = np.empty((e, 2 * radius + 1, 2 * radius + 1, pp), dtype=np.float32)
+        out = np.empty((e, 2 * radius + 1, 2 * radius + 1, pp, len(levels)), dtype=np.float32)
         if e:
-            _correlation_kernel(*arrays, radius, out)
-        ctx.save_for_backward(g, fmap, xy, frame)  # checked for in-place changes before backward
-        ctx.radius = radius
+            for index, (fm, lvl) in enumerate(zip(maps, levels)):
+                _correlation_kernel(ga, _numba_map(fm), xya, np.float32(lvl), fr, radius, out, index)
+        ctx.save_for_backward(g, xy, frame, *maps)  # checked for in-place changes before backward
+        ctx.radius, ctx.levels = radius, levels
         return torch.from_numpy(out)
 
     @staticmethod
     def backward(ctx, grad: Tensor) -> tuple[Tensor | None, ...]:
-        g, fmap, xy, frame = _numba_arrays(*ctx.saved_tensors)
-        grad_g, grad_fmap = np.zeros_like(g), np.zeros_like(fmap)
-        if len(g):
-            _correlation_backward_kernel(g, fmap, xy, frame, ctx.radius,
-                                         np.ascontiguousarray(grad.numpy()), grad_g, grad_fmap)
-        want_g, want_fmap = ctx.needs_input_grad[:2]
-        return (torch.from_numpy(grad_g) if want_g else None, torch.from_numpy(grad_fmap) if want_fmap else None,
-                None, None, None)
+        g, xy, frame, *maps = ctx.saved_tensors
+        ga, xya, fr = _numba_arrays(g, xy, frame)
+        grad_a = np.ascontiguousarray(grad.numpy())
+        grad_g = np.zeros_like(ga)
+        grad_maps = []
+        for index, (fm, lvl) in enumerate(zip(maps, ctx.levels)):
+            fa = _numba_map(fm)
+            grad_fm = np.zeros_like(fa)
+            if len(ga):
+                _correlation_backward_kernel(ga, fa, xya, np.float32(lvl), fr, ctx.radius, grad_a, index, grad_g, grad_fm)
+            grad_maps.append(torch.from_numpy(grad_fm) if ctx.needs_input_grad[5 + index] else None)
+        return (torch.from_numpy(grad_g) if ctx.needs_input_grad[0] else None, None, None, None, None, *grad_maps)
 
 
-def _numba_arrays(g: Tensor, fmap: Tensor, xy: Tensor, frame: Tensor) -> tuple[np.ndarray, ...]:
-    """The kernels' contiguous numpy views (copies where needed) of one level's inputs."""
-    return (np.ascontiguousarray(g.detach().numpy()), np.ascontiguousarray(fmap.detach().numpy()),
-            np.ascontiguousarray(xy.detach().numpy()), frame.numpy().astype(np.int64))
+def _numba_arrays(g: Tensor, xy: Tensor, frame: Tensor) -> tuple[np.ndarray, ...]:
+    """The kernels' contiguous numpy views (copies where needed) of the edges' inputs."""
+    return (np.ascontiguousarray(g.detach().numpy()), np.ascontiguousarray(xy.detach().numpy()),
+            frame.numpy().astype(np.int64))
+
+
+def _numba_map(fmap: Tensor) -> np.ndarray:
+    return np.ascontiguousarray(fmap.detach().numpy())
 
 
 @numba.njit(inline="always", cache=True)
@@ -238,11 +247,12 @@ def _window(x, y, radius):  # pragma: no cover - compiled
 # (the whole tracker ran 4x slower). Fast-math without "no NaNs", which would fold the NaN test
 # below away; "reassoc" lets the channel sums vectorise.
 @numba.njit(fastmath={"nsz", "arcp", "contract", "afn", "reassoc"}, cache=True, nogil=True)
-def _correlation_kernel(g, fmap, xy, frame, radius, out):  # pragma: no cover - compiled
-    """out[e, o_x, o_y, p]: bilinear correlation of pixel p of edge e at offset (o_x, o_y) - r.
+def _correlation_kernel(g, fmap, xy, pool, frame, radius, out, level):  # pragma: no cover - compiled
+    """out[e, o_x, o_y, p, level]: bilinear correlation of pixel p of edge e at offset (o_x, o_y) - r.
 
-    g (E, P², C), fmap (F, h, w, C), xy (E, P², 2) float32; frame (E,) int64; pixels outside the
-    map count as zero, as in :func:`_interpolate`.
+    g (E, P², C), fmap (F, h, w, C) pooled ``pool`` x ``pool``, xy (E, P², 2) level-1 coordinates
+    (divided by ``pool`` here), float32; frame (E,) int64; pixels outside the map count as zero,
+    as in :func:`_interpolate`.
     """
     e_count, pp, c = g.shape
     h, w = fmap.shape[1], fmap.shape[2]
@@ -251,13 +261,13 @@ def _correlation_kernel(g, fmap, xy, frame, radius, out):  # pragma: no cover - 
         f = frame[e]
         dots = np.empty((d, d), dtype=np.float32)
         for p in range(pp):
-            x = xy[e, p, 0]
-            y = xy[e, p, 1]
+            x = xy[e, p, 0] / pool
+            y = xy[e, p, 1] / pool
             if math.isnan(x) or math.isnan(y):  # propagated, as the torch path does
-                out[e, :, :, p] = np.nan
+                out[e, :, :, p, level] = np.nan
                 continue
             if not (abs(x) < FAR_PX and abs(y) < FAR_PX):  # far outside (and no integer overflow)
-                out[e, :, :, p] = 0.0
+                out[e, :, :, p, level] = 0.0
                 continue
             fx, fy, cx, cy = _window(x, y, radius)
             for a in range(d):
@@ -273,14 +283,14 @@ def _correlation_kernel(g, fmap, xy, frame, radius, out):  # pragma: no cover - 
                 for oy in range(d - 1):
                     top = (1 - fx) * dots[oy, ox] + fx * dots[oy, ox + 1]
                     bottom = (1 - fx) * dots[oy + 1, ox] + fx * dots[oy + 1, ox + 1]
-                    out[e, ox, oy, p] = (1 - fy) * top + fy * bottom
+                    out[e, ox, oy, p, level] = (1 - fy) * top + fy * bottom
 
 
 @numba.njit(fastmath={"nsz", "arcp", "contract", "afn", "reassoc"}, cache=True, nogil=True)
-def _correlation_backward_kernel(g, fmap, xy, frame, radius, grad, grad_g, grad_fmap):  # pragma: no cover - compiled
+def _correlation_backward_kernel(g, fmap, xy, pool, frame, radius, grad, level, grad_g, grad_fmap):  # pragma: no cover - compiled
     """Adds to grad_g (E, P², C) and grad_fmap (F, h, w, C) the gradients of :func:`_correlation_kernel`
-    for the output gradient grad (E, 2r+1, 2r+1, P²). Pixels with NaN or far-away coordinates,
-    whose outputs do not depend on the features, get none.
+    at ``level`` for the output gradient grad (E, 2r+1, 2r+1, P², L). Pixels with NaN or far-away
+    coordinates, whose outputs do not depend on the features, get none.
     """
     e_count, pp, c = g.shape
     h, w = fmap.shape[1], fmap.shape[2]
@@ -289,15 +299,15 @@ def _correlation_backward_kernel(g, fmap, xy, frame, radius, grad, grad_g, grad_
     for e in range(e_count):
         f = frame[e]
         for p in range(pp):
-            x = xy[e, p, 0]
-            y = xy[e, p, 1]
+            x = xy[e, p, 0] / pool
+            y = xy[e, p, 1] / pool
             if math.isnan(x) or math.isnan(y) or not (abs(x) < FAR_PX and abs(y) < FAR_PX):
                 continue
             fx, fy, cx, cy = _window(x, y, radius)
             gd[:, :] = 0.0
             for ox in range(d - 1):
                 for oy in range(d - 1):
-                    v = grad[e, ox, oy, p]
+                    v = grad[e, ox, oy, p, level]
                     gd[oy, ox] += (1 - fy) * (1 - fx) * v
                     gd[oy, ox + 1] += (1 - fy) * fx * v
                     gd[oy + 1, ox] += fy * (1 - fx) * v
