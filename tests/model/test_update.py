@@ -63,6 +63,27 @@ def test_scatter_softmax_sum_matches_loop():
         torch.testing.assert_close(got[:, gi], (w * values[:, members]).sum(dim=1))
 
 
+@pytest.mark.parametrize("edges,channels,groups", [(9, 4, 4), (500, 64, 37), (1, 3, 1)])
+def test_scatter_softmax_sum_numba_matches_torch(edges, channels, groups):
+    g = torch.Generator().manual_seed(edges)
+    logits = torch.randn(2, edges, channels, generator=g) * 30
+    values = torch.randn(2, edges, channels, generator=g)
+    group = torch.cat([torch.arange(groups), torch.randint(0, groups, (edges - groups,), generator=g)])
+    fast = scatter_softmax_sum(logits, values, group, groups)  # float32, no gradient: numba
+    reference = scatter_softmax_sum(logits.requires_grad_(), values, group, groups)  # torch ops
+    torch.testing.assert_close(fast, reference.detach(), rtol=1e-5, atol=1e-6)
+
+
+def test_scatter_softmax_sum_numba_propagates_nan():
+    logits = torch.zeros(1, 4, 2)
+    logits[0, 1, 0] = float("nan")
+    values = torch.ones(1, 4, 2)
+    group = torch.tensor([0, 0, 1, 1])
+    out = scatter_softmax_sum(logits, values, group, 2)
+    assert torch.isnan(out[0, 0, 0]) and torch.isfinite(out[0, 0, 1]) and torch.isfinite(out[0, 1]).all()
+    assert torch.equal(torch.isnan(out), torch.isnan(scatter_softmax_sum(logits.requires_grad_(), values, group, 2)))
+
+
 def reference_update(op: UpdateOperator, net, inp, corr, ii, jj, kk):
     """The operator as devo_details.md describes it, with explicit loops for graph operations."""
     eps = 1e-3

@@ -1,4 +1,5 @@
-"""The recurrent update operator of DEVO (DPVO's), with torch's own scatter operations.
+"""The recurrent update operator of DEVO (DPVO's), with torch's own scatter operations (and a
+numba kernel for the soft aggregation on a CPU when no gradient is needed).
 
 Every edge e = (patch kk[e] from frame ii[e], seen in frame jj[e]) carries a hidden state. One
 update mixes in the edge's context and correlation features, messages from the previous and next
@@ -9,6 +10,10 @@ Layer names and shapes are those of the official checkpoint (``update.*``).
 
 from __future__ import annotations
 
+import math
+
+import numba
+import numpy as np
 import torch
 from torch import Tensor, nn
 
@@ -77,6 +82,8 @@ def scatter_softmax_sum(weights_logits: Tensor, values: Tensor, group: Tensor, g
         (B, groups, D).
     """
     b, e, d = weights_logits.shape
+    if _numba_fits(weights_logits, values):
+        return _numba_softmax_sum(weights_logits, values, group, groups)
     idx = group.view(1, e, 1).expand(b, e, d)
     # The softmax is shift-invariant: the detached group maximum only keeps exp() in range.
     peak = weights_logits.new_full((b, groups, d), float("-inf"))
@@ -85,6 +92,53 @@ def scatter_softmax_sum(weights_logits: Tensor, values: Tensor, group: Tensor, g
     den = weights_logits.new_zeros(b, groups, d).index_add(1, group, ex)
     num = weights_logits.new_zeros(b, groups, d).index_add(1, group, values * ex)
     return num / den
+
+
+def _numba_fits(*tensors: Tensor) -> bool:
+    """The numba kernel applies: float32 CPU tensors that need no gradient."""
+    grad = torch.is_grad_enabled() and any(t.requires_grad for t in tensors)
+    return not grad and all(t.device.type == "cpu" and t.dtype == torch.float32 for t in tensors)
+
+
+def _numba_softmax_sum(logits: Tensor, values: Tensor, group: Tensor, groups: int) -> Tensor:
+    """:func:`scatter_softmax_sum` by :func:`_softmax_sum_kernel` (same shapes and values up to
+    rounding; NaN and infinite logits give NaN for their group and channel, as there)."""
+    lg = np.ascontiguousarray(logits.detach().numpy())
+    vl = np.ascontiguousarray(values.detach().numpy())
+    gr = group.numpy().astype(np.int64)
+    out = np.empty((lg.shape[0], groups, lg.shape[2]), dtype=np.float32)
+    for i in range(lg.shape[0]):
+        _softmax_sum_kernel(lg[i], vl[i], gr, out[i])
+    return torch.from_numpy(out)
+
+
+# The torch ops take one pass each over (E, D) (max, gather, subtract, exp, two scatter-adds,
+# a product); at the paper's ~40k edges x 384 channels they cost a tenth of an update on a CPU.
+@numba.njit(fastmath={"nsz", "arcp", "contract", "afn", "reassoc"}, cache=True, nogil=True)
+def _softmax_sum_kernel(logits, values, group, out):  # pragma: no cover - compiled
+    """out[g, d] = sum over edges e of group g of values[e, d] * softmax_g(logits[:, d])[e].
+
+    logits, values (E, D) float32, group (E,) int64 in [0, G), out (G, D) float32.
+    """
+    e_count, d_count = logits.shape
+    peak = np.full(out.shape, -np.inf, dtype=np.float32)
+    for e in range(e_count):
+        g = group[e]
+        for d in range(d_count):
+            x = logits[e, d]
+            if x > peak[g, d] or math.isnan(x):
+                peak[g, d] = x
+    den = np.zeros(out.shape, dtype=np.float32)
+    num = np.zeros(out.shape, dtype=np.float32)
+    for e in range(e_count):
+        g = group[e]
+        for d in range(d_count):
+            w = math.exp(logits[e, d] - peak[g, d])
+            den[g, d] += w
+            num[g, d] += w * values[e, d]
+    for g in range(out.shape[0]):
+        for d in range(d_count):
+            out[g, d] = num[g, d] / den[g, d]
 
 
 class SoftAgg(nn.Module):
