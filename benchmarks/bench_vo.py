@@ -10,7 +10,9 @@ The network has random weights (no trained weights are needed to time it), so th
 switched off (``motion_probe_px=0``) and every grid becomes a frame; random flows are small, so the
 keyframe test removes most frames and the window holds fewer edges than with real motion:
 ``--set keyframe_threshold=0`` keeps every frame, the most edges the windows allow.
-``--correlation torch`` times the torch correlation instead of the CPU's numba kernel. Only
+``--correlation torch`` times the torch correlation instead of the CPU's numba kernel;
+``--system-heap`` leaves glibc's allocator as it is (the CLI keeps freed memory on the heap,
+:func:`eventvo.heap.retain_heap`). Only
 ``Tracker.track`` is timed. Reported: grids/s after the first ``--warmup`` grids, the median time per grid over grids
 100-200 and over the last 100 (cost must not grow with the sequence), edges and frames in the
 window at the end, resident memory after 200 grids and at the end, peak RSS, the network's
@@ -31,6 +33,7 @@ import torch
 import yaml
 
 from eventvo.events import Calibration
+from eventvo.heap import retain_heap
 from eventvo.model import DEVONet, ModelConfig, network_cost
 from eventvo.sim.render import Renderer
 from eventvo.sim.scene import SceneConfig, generate_scene
@@ -97,7 +100,11 @@ def main() -> None:
     ap.add_argument("--correlation", default="auto", choices=("auto", "torch", "numba"),
                     help="correlation kernel (default auto: numba on a CPU)")
     ap.add_argument("--peak", action="store_true", help="only measure the matmul peak")
+    ap.add_argument("--system-heap", action="store_true",
+                    help="leave glibc's allocator as it is (the CLI calls eventvo.heap.retain_heap)")
     args = ap.parse_args()
+    if not args.system_heap:
+        retain_heap()
 
     peak = matmul_peak(args.threads)
     print(f"matmul peak ({args.threads} threads, 2048^3 float32): {peak:.1f} GFLOP/s")
