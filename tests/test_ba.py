@@ -333,3 +333,29 @@ def test_bad_window_raises(kwargs):
     problem = make_problem(frames=4, per_frame=2, reach=1)
     with pytest.raises(ValueError):
         run(problem, problem.poses, problem.patches, **kwargs)
+
+
+@pytest.mark.parametrize("dtype,tol", [(torch.float64, 1e-9), (torch.float32, 2e-4)])
+@pytest.mark.parametrize("t0,t1,structure_only", [(2, 7, False), (1, 4, False), (0, 0, True)])
+def test_numba_linearisation_matches_the_torch_path(dtype, tol, t0, t1, structure_only):
+    """The CPU kernel (inputs without gradient) against the torch ops (inputs with gradient),
+    with noisy weights, a second batch element, and edges every gate must drop."""
+    problem = make_problem(seed=3, dtype=dtype)
+    poses, patches = perturb(problem, 1, 7, seed=5)
+    poses = torch.cat([poses, se3_retr(poses, 0.01 * torch.ones(1, 7, 6, dtype=dtype))])
+    patches = torch.cat([patches, patches * 1.1])
+    g = torch.Generator().manual_seed(2)
+    e = problem.ii.shape[0]
+    weight = torch.rand(2, e, 2, generator=g, dtype=dtype)
+    target = problem.target.expand(2, -1, -1).clone()
+    target[:, :7] += 400.0  # residual gate
+    patches[:, :3, 0] -= 200.0  # margin gate
+    patches[1, 5:9, 2] = -1.0  # behind the target cameras: validity gate
+    args = (problem.intrinsics.expand(2, -1, -1), target, weight, 1e-4, problem.ii, problem.jj, problem.kk,
+            t0, t1, BOUNDS)
+    fast = bundle_adjust(poses, patches, *args, structure_only=structure_only)
+    slow = bundle_adjust(poses.clone().requires_grad_(), patches, *args, structure_only=structure_only)
+    torch.testing.assert_close(fast[0], slow[0].detach(), rtol=tol, atol=tol)
+    torch.testing.assert_close(fast[1], slow[1].detach(), rtol=tol, atol=tol)
+    moved = (fast[1] - patches).abs().amax() if structure_only else (fast[0] - poses).abs().amax()
+    assert moved > 1e-4  # the systems were not empty

@@ -14,17 +14,22 @@ are accumulated with ``index_add`` over edges, the depth block C is diagonal, so
 solved from the dense Schur complement ``S = B - E C^-1 E^T`` by Cholesky and the depths follow
 by back-substitution. Everything stays on the autograd graph: gradients reach ``target``,
 ``weight``, ``lmbda`` and the initial poses and patches (training back-propagates through it).
+When no gradient is needed (the tracker) on a CPU, a numba kernel linearises the system in one
+pass over the edges instead (the same normal equations up to rounding); the solve is shared.
 """
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple
 
+import numba
+import numpy as np
 import torch
 from torch import Tensor
 
-from .geometry.lie import se3_adjoint, se3_retr
-from .geometry.projective import relative_poses, transform
+from .geometry.lie import quat_to_matrix, se3_adjoint, se3_retr
+from .geometry.projective import MIN_DEPTH, PROJ_MIN_DEPTH, relative_poses, transform
 
 
 def bundle_adjust(
@@ -190,8 +195,12 @@ def _pair_blocks(poses: Tensor, jjac: Tensor, w: Tensor, graph: _Graph) -> Tenso
     per_edge = (wj[..., 0, :, None] * jjac[..., 0, None, :]
                 + wj[..., 1, :, None] * jjac[..., 1, None, :])
     hjj = per_edge.new_zeros((poses.shape[0], graph.pi.shape[0], 6, 6))
-    hjj = hjj.index_add(1, graph.pu, per_edge)
-    ad = se3_adjoint(relative_poses(poses, graph.pi, graph.pj))
+    return _expand_pair_blocks(hjj.index_add(1, graph.pu, per_edge), se3_adjoint(relative_poses(poses, graph.pi, graph.pj)))
+
+
+def _expand_pair_blocks(hjj: Tensor, ad: Tensor) -> Tensor:
+    """(B, P, 12, 12) pair blocks from the summed (B, P, 6, 6) ``H_jj`` and the pairs' (B, P, 6, 6)
+    adjoints ``Ad(G_ij)`` (see :func:`_pair_blocks`)."""
     hij = -ad.transpose(-1, -2) @ hjj
     hii = -hij @ ad
     return torch.cat([torch.cat([hii, hij], dim=-1),
@@ -283,6 +292,8 @@ def _linearise(
     graph: _Graph, opts: _Options,
 ) -> _System:
     """Residuals, Jacobians and the accumulated normal equations at the current estimate."""
+    if _numba_fits(poses, patches, intrinsics, target, weight):
+        return _linearise_numba(poses, patches, intrinsics, target, weight, graph, opts)
     c = patches.shape[-1] // 2
     # only the centre pixel enters the residual: reproject 1 x 1 patches
     coords, valid, (ji, jjac, jz) = transform(
@@ -312,6 +323,123 @@ def _linearise(
     g = (wjp * residual[..., None]).sum(dim=-2)  # (B, E, 12)
     v = (_scatter_sum(g[..., :6], il, n) + _scatter_sum(g[..., 6:], jl, n)).reshape(bsz, 6 * n, 1)
     return _System(bmat, emat, v, c_blk, u)
+
+
+def _numba_fits(*tensors: Tensor) -> bool:
+    """The numba linearisation applies: CPU tensors of one float dtype that need no gradient."""
+    grad = torch.is_grad_enabled() and any(t.requires_grad for t in tensors)
+    dtypes = {t.dtype for t in tensors}
+    return not grad and len(dtypes) == 1 and dtypes <= {torch.float32, torch.float64} and all(
+        t.device.type == "cpu" for t in tensors)
+
+
+def _linearise_numba(
+    poses: Tensor, patches: Tensor, intrinsics: Tensor, target: Tensor, weight: Tensor,
+    graph: _Graph, opts: _Options,
+) -> _System:
+    """:func:`_linearise` by :func:`_linearise_kernel`: the frame pairs' motions in torch, then
+    one pass over the edges (projection, mask, Jacobians and every sum of the normal equations)."""
+    c = patches.shape[-1] // 2
+    n, m, b = opts.n, graph.kx.shape[0], poses.shape[0]
+    gij = relative_poses(poses, graph.pi, graph.pj)  # (B, P, 7)
+    rot = quat_to_matrix(gij[..., 3:]).contiguous().numpy()
+    trans = np.ascontiguousarray(gij[..., :3].numpy())
+    centres = np.ascontiguousarray(patches[:, :, :, c, c].numpy())  # (B, M, 3)
+    intr = np.ascontiguousarray(intrinsics.numpy())
+    tgt, wgt = np.ascontiguousarray(target.numpy()), np.ascontiguousarray(weight.numpy())
+    index = [t.numpy().astype(np.int64) for t in (graph.ii, graph.jj, graph.kk, graph.ku, graph.pu)]
+    il = _window_index(graph.ii, opts.t0, n).numpy().astype(np.int64)
+    jl = _window_index(graph.jj, opts.t0, n).numpy().astype(np.int64)
+    dtype = centres.dtype
+    hjj = np.zeros((b, graph.pi.shape[0], 6, 6), dtype)
+    emat = np.zeros((b, n + 1, m, 6), dtype)
+    v = np.zeros((b, n + 1, 6), dtype)
+    c_blk = np.zeros((b, m), dtype)
+    u = np.zeros((b, m), dtype)
+    height, width = opts.bounds
+    for e in range(b):
+        _linearise_kernel(centres[e], intr[e], tgt[e], wgt[e], *index, il, jl, rot[e], trans[e], n,
+                          float(height), float(width), float(opts.margin), float(opts.max_residual),
+                          hjj[e], emat[e], v[e], c_blk[e], u[e])
+    c_blk, u = torch.from_numpy(c_blk), torch.from_numpy(u)
+    if n == 0:
+        return _System(None, None, None, c_blk, u)
+    ad = se3_adjoint(gij)
+    bmat = _pose_block(_expand_pair_blocks(torch.from_numpy(hjj), ad), graph, opts)
+    emat = torch.from_numpy(emat[:, :n]).transpose(2, 3).reshape(b, 6 * n, m)
+    return _System(bmat, emat, torch.from_numpy(v[:, :n]).reshape(b, 6 * n, 1), c_blk, u)
+
+
+@numba.njit(cache=True, nogil=True)
+def _linearise_kernel(centres, intr, target, weight, ii, jj, kk, ku, pu, il, jl, rot, trans, n,
+                      height, width, margin, max_residual, hjj, emat, v, c_blk, u):  # pragma: no cover - compiled
+    """Accumulates the normal equations of :func:`_linearise` edge by edge.
+
+    centres (M, 3) patch centres (x, y, inverse depth); intr (N, 4); target, weight (E, 2);
+    ii, jj, kk, ku (patch in the touched set), pu (frame pair), il, jl (window index, n = fixed)
+    (E,); rot (P, 3, 3), trans (P, 3) the pairs' motions G_ij. Adds into hjj (P, 6, 6) the
+    pairs' ``sum Jj^T W Jj``, emat (n + 1, m, 6) ``J_pose^T W J_depth``, v (n + 1, 6)
+    ``J_pose^T W r``, c_blk and u (m,) the depth terms; row n of emat and v collects the fixed frames.
+    """
+    jrow = np.zeros((2, 6), dtype=hjj.dtype)
+    irow = np.zeros((2, 6), dtype=hjj.dtype)
+    for e in range(ii.shape[0]):
+        p, k, i, j = pu[e], kk[e], ii[e], jj[e]
+        r, t = rot[p], trans[p]
+        xn = (centres[k, 0] - intr[i, 2]) / intr[i, 0]
+        yn = (centres[k, 1] - intr[i, 3]) / intr[i, 1]
+        w4 = centres[k, 2]
+        x = r[0, 0] * xn + r[0, 1] * yn + r[0, 2] + t[0] * w4
+        y = r[1, 0] * xn + r[1, 1] * yn + r[1, 2] + t[1] * w4
+        z = r[2, 0] * xn + r[2, 1] * yn + r[2, 2] + t[2] * w4
+        fx, fy = intr[j, 0], intr[j, 1]
+        inv_z = 1.0 / max(z, PROJ_MIN_DEPTH)
+        px = fx * x * inv_z + intr[j, 2]
+        py = fy * y * inv_z + intr[j, 3]
+        r0, r1 = target[e, 0] - px, target[e, 1] - py
+        inside = px > -margin and py > -margin and px < width + margin and py < height + margin
+        if not (z > MIN_DEPTH and inside and math.sqrt(r0 * r0 + r1 * r1) < max_residual):
+            continue
+        w0, w1 = weight[e, 0], weight[e, 1]
+        d = 1.0 / z
+        d2 = d * d
+        jrow[0, 0] = fx * w4 * d
+        jrow[0, 1] = 0.0
+        jrow[0, 2] = -fx * x * w4 * d2
+        jrow[0, 3] = -fx * x * y * d2
+        jrow[0, 4] = fx * (d * z + x * x * d2)
+        jrow[0, 5] = -fx * y * d
+        jrow[1, 0] = 0.0
+        jrow[1, 1] = fy * w4 * d
+        jrow[1, 2] = -fy * y * w4 * d2
+        jrow[1, 3] = -fy * (d * z + y * y * d2)
+        jrow[1, 4] = fy * x * y * d2
+        jrow[1, 5] = fy * x * d
+        jz0 = fx * (t[0] * d - t[2] * x * d2)
+        jz1 = fy * (t[1] * d - t[2] * y * d2)
+        q = ku[e]
+        c_blk[q] += w0 * jz0 * jz0 + w1 * jz1 * jz1
+        u[q] += w0 * jz0 * r0 + w1 * jz1 * r1
+        for a in range(6):
+            for b in range(6):
+                hjj[p, a, b] += w0 * jrow[0, a] * jrow[0, b] + w1 * jrow[1, a] * jrow[1, b]
+        if n == 0:
+            continue
+        # Ji = -Jj Ad(G_ij): per row (a, b) -> (a R, (b + a x t) R), negated
+        for c in range(2):
+            a0, a1, a2 = jrow[c, 0], jrow[c, 1], jrow[c, 2]
+            b0 = jrow[c, 3] + a1 * t[2] - a2 * t[1]
+            b1 = jrow[c, 4] + a2 * t[0] - a0 * t[2]
+            b2 = jrow[c, 5] + a0 * t[1] - a1 * t[0]
+            for col in range(3):
+                irow[c, col] = -(a0 * r[0, col] + a1 * r[1, col] + a2 * r[2, col])
+                irow[c, 3 + col] = -(b0 * r[0, col] + b1 * r[1, col] + b2 * r[2, col])
+        fi, fj = il[e], jl[e]
+        for a in range(6):
+            emat[fi, q, a] += w0 * irow[0, a] * jz0 + w1 * irow[1, a] * jz1
+            emat[fj, q, a] += w0 * jrow[0, a] * jz0 + w1 * jrow[1, a] * jz1
+            v[fi, a] += w0 * irow[0, a] * r0 + w1 * irow[1, a] * r1
+            v[fj, a] += w0 * jrow[0, a] * r0 + w1 * jrow[1, a] * r1
 
 
 def _solve(system: _System, lmbda: float | Tensor,
