@@ -257,9 +257,9 @@ def _correlation_kernel(g, fmap, xy, pool, frame, radius, out, level):  # pragma
     e_count, pp, c = g.shape
     h, w = fmap.shape[1], fmap.shape[2]
     d = 2 * radius + 2
+    dots = np.empty((d, d), dtype=np.float32)
     for e in range(e_count):
         f = frame[e]
-        dots = np.empty((d, d), dtype=np.float32)
         for p in range(pp):
             x = xy[e, p, 0] / pool
             y = xy[e, p, 1] / pool
