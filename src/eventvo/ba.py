@@ -30,6 +30,7 @@ from torch import Tensor
 
 from .geometry.lie import quat_to_matrix, se3_adjoint, se3_retr
 from .geometry.projective import MIN_DEPTH, PROJ_MIN_DEPTH, relative_poses, transform
+from .kernels import numba_applies
 
 
 def bundle_adjust(
@@ -292,7 +293,7 @@ def _linearise(
     graph: _Graph, opts: _Options,
 ) -> _System:
     """Residuals, Jacobians and the accumulated normal equations at the current estimate."""
-    if _numba_fits(poses, patches, intrinsics, target, weight):
+    if numba_applies(poses, patches, intrinsics, target, weight, dtypes=(torch.float32, torch.float64)):
         return _linearise_numba(poses, patches, intrinsics, target, weight, graph, opts)
     c = patches.shape[-1] // 2
     # only the centre pixel enters the residual: reproject 1 x 1 patches
@@ -323,14 +324,6 @@ def _linearise(
     g = (wjp * residual[..., None]).sum(dim=-2)  # (B, E, 12)
     v = (_scatter_sum(g[..., :6], il, n) + _scatter_sum(g[..., 6:], jl, n)).reshape(bsz, 6 * n, 1)
     return _System(bmat, emat, v, c_blk, u)
-
-
-def _numba_fits(*tensors: Tensor) -> bool:
-    """The numba linearisation applies: CPU tensors of one float dtype that need no gradient."""
-    grad = torch.is_grad_enabled() and any(t.requires_grad for t in tensors)
-    dtypes = {t.dtype for t in tensors}
-    return not grad and len(dtypes) == 1 and dtypes <= {torch.float32, torch.float64} and all(
-        t.device.type == "cpu" for t in tensors)
 
 
 def _linearise_numba(

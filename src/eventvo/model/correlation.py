@@ -232,6 +232,7 @@ def _numba_arrays(g: Tensor, xy: Tensor, frame: Tensor) -> tuple[np.ndarray, ...
 
 
 def _numba_map(fmap: Tensor) -> np.ndarray:
+    """The kernels' contiguous numpy view (a copy where needed) of one level's (F, h, w, C) map."""
     return np.ascontiguousarray(fmap.detach().numpy())
 
 

@@ -17,6 +17,8 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
+from ..kernels import numba_applies
+
 #: LayerNorm epsilon of every norm in the operator (the official value).
 NORM_EPS = 1e-3
 #: Gradient clamp on the operator's outputs in training.
@@ -82,7 +84,7 @@ def scatter_softmax_sum(weights_logits: Tensor, values: Tensor, group: Tensor, g
         (B, groups, D).
     """
     b, e, d = weights_logits.shape
-    if _numba_fits(weights_logits, values):
+    if numba_applies(weights_logits, values):
         return _numba_softmax_sum(weights_logits, values, group, groups)
     idx = group.view(1, e, 1).expand(b, e, d)
     # The softmax is shift-invariant: the detached group maximum only keeps exp() in range.
@@ -92,12 +94,6 @@ def scatter_softmax_sum(weights_logits: Tensor, values: Tensor, group: Tensor, g
     den = weights_logits.new_zeros(b, groups, d).index_add(1, group, ex)
     num = weights_logits.new_zeros(b, groups, d).index_add(1, group, values * ex)
     return num / den
-
-
-def _numba_fits(*tensors: Tensor) -> bool:
-    """The numba kernel applies: float32 CPU tensors that need no gradient."""
-    grad = torch.is_grad_enabled() and any(t.requires_grad for t in tensors)
-    return not grad and all(t.device.type == "cpu" and t.dtype == torch.float32 for t in tensors)
 
 
 def _numba_softmax_sum(logits: Tensor, values: Tensor, group: Tensor, groups: int) -> Tensor:
