@@ -65,12 +65,17 @@ class _Pair(NamedTuple):
     peak: torch.Tensor  # distance of the correlation peak from the truth
 
 
+def _pair_edges(m: int) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """``ii, jj, kk`` (M,) of the edges from frame 0's M patches into frame 1."""
+    kk = torch.arange(m)
+    return torch.zeros_like(kk), torch.ones_like(kk), kk
+
+
 def _updates(network: DEVONet, out, levels, coords: torch.Tensor, iterations: int) -> list[torch.Tensor]:
     """Patch-centre reprojections (M, 2) after each of ``iterations`` updates of the edges from
     frame 0's patches into frame 1, started at ``coords`` (1, M, 2, P, P)."""
     m, c = coords.shape[1], network.config.patch_size // 2
-    kk = torch.arange(m)
-    ii, jj = torch.zeros_like(kk), torch.ones_like(kk)
+    ii, jj, kk = _pair_edges(m)
     imap = out.imap[:1].reshape(1, m, -1)
     hidden = torch.zeros(1, m, imap.shape[-1])
     centres = []
@@ -87,8 +92,8 @@ def _peak(network: DEVONet, out, levels, gt: torch.Tensor) -> torch.Tensor:
     pixels and refined by a parabola per axis: how well the matching features alone localise."""
     cfg = network.config
     r, p, m = cfg.corr_radius, cfg.patch_size, gt.shape[1]
-    kk = torch.arange(m)
-    corr = network.correlation(out.gmap[:1], levels, gt, kk, torch.ones_like(kk))
+    _, jj, kk = _pair_edges(m)
+    corr = network.correlation(out.gmap[:1], levels, gt, kk, jj)
     v = corr.reshape(m, 2 * r + 1, 2 * r + 1, p * p, len(cfg.corr_levels))[..., 0].sum(dim=-1)  # (M, o_x, o_y)
     best = v.flatten(1).argmax(dim=1)
     ox, oy = best // (2 * r + 1), best % (2 * r + 1)
@@ -115,8 +120,7 @@ def _pair(network: DEVONet, clip: dict[str, torch.Tensor], patches: int, iterati
     with torch.no_grad():
         out = network.patchify(clip["voxels"], patches_per_frame=m, generator=g)
         levels = network.pyramid(out.fmap[None])
-        kk = torch.arange(m)
-        ii, jj = torch.zeros_like(kk), torch.ones_like(kk)
+        ii, jj, kk = _pair_edges(m)
         own = out.patches[:1, :, :2].float()
         pts = out.patches[:1].float().clone()
         cx, cy = pts[0, :, 0, c, c].long(), pts[0, :, 1, c, c].long()
