@@ -213,7 +213,8 @@ def flow_mag(
     Returns:
         (B, E) flow magnitudes (px).
     """
-    coords0, _ = transform(poses, patches, intrinsics, ii, ii, kk)
+    # the reprojection into the patch's own frame is the patch's own pixels
+    coords0 = patches[:, kk, :2].permute(0, 1, 3, 4, 2)
     coords1, _ = transform(poses, patches, intrinsics, ii, jj, kk)
     coords2, _ = transform(poses, patches, intrinsics, ii, jj, kk, translation_only=True)
     full = (coords1 - coords0).norm(dim=-1)
