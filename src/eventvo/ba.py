@@ -28,7 +28,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from .geometry.lie import quat_to_matrix, se3_adjoint, se3_retr
+from .geometry.lie import se3_adjoint, se3_retr
 from .geometry.projective import MIN_DEPTH, PROJ_MIN_DEPTH, relative_poses, transform
 from .kernels import numba_applies
 
@@ -196,12 +196,8 @@ def _pair_blocks(poses: Tensor, jjac: Tensor, w: Tensor, graph: _Graph) -> Tenso
     per_edge = (wj[..., 0, :, None] * jjac[..., 0, None, :]
                 + wj[..., 1, :, None] * jjac[..., 1, None, :])
     hjj = per_edge.new_zeros((poses.shape[0], graph.pi.shape[0], 6, 6))
-    return _expand_pair_blocks(hjj.index_add(1, graph.pu, per_edge), se3_adjoint(relative_poses(poses, graph.pi, graph.pj)))
-
-
-def _expand_pair_blocks(hjj: Tensor, ad: Tensor) -> Tensor:
-    """(B, P, 12, 12) pair blocks from the summed (B, P, 6, 6) ``H_jj`` and the pairs' (B, P, 6, 6)
-    adjoints ``Ad(G_ij)`` (see :func:`_pair_blocks`)."""
+    hjj = hjj.index_add(1, graph.pu, per_edge)
+    ad = se3_adjoint(relative_poses(poses, graph.pi, graph.pj))
     hij = -ad.transpose(-1, -2) @ hjj
     hii = -hij @ ad
     return torch.cat([torch.cat([hii, hij], dim=-1),
@@ -330,13 +326,18 @@ def _linearise_numba(
     poses: Tensor, patches: Tensor, intrinsics: Tensor, target: Tensor, weight: Tensor,
     graph: _Graph, opts: _Options,
 ) -> _System:
-    """:func:`_linearise` by :func:`_linearise_kernel`: the frame pairs' motions in torch, then
-    one pass over the edges (projection, mask, Jacobians and every sum of the normal equations)."""
+    """:func:`_linearise` by numba kernels: the frame pairs' motions, one pass over the edges
+    (projection, mask, Jacobians and every sum of the normal equations), then the pose block
+    from the pairs' ``H_jj`` as :func:`_pair_blocks` and :func:`_pose_block` build it."""
     c = patches.shape[-1] // 2
     n, m, b = opts.n, graph.kx.shape[0], poses.shape[0]
-    gij = relative_poses(poses, graph.pi, graph.pj)  # (B, P, 7)
-    rot = quat_to_matrix(gij[..., 3:]).contiguous().numpy()
-    trans = np.ascontiguousarray(gij[..., :3].numpy())
+    pairs = graph.pi.shape[0]
+    pa, pb = graph.pi.numpy().astype(np.int64), graph.pj.numpy().astype(np.int64)
+    pose_a = np.ascontiguousarray(poses.numpy())
+    rot = np.empty((b, pairs, 3, 3), pose_a.dtype)
+    trans = np.empty((b, pairs, 3), pose_a.dtype)
+    for e in range(b):
+        _pair_motions_kernel(pose_a[e], pa, pb, rot[e], trans[e])
     centres = np.ascontiguousarray(patches[:, :, :, c, c].numpy())  # (B, M, 3)
     intr = np.ascontiguousarray(intrinsics.numpy())
     tgt, wgt = np.ascontiguousarray(target.numpy()), np.ascontiguousarray(weight.numpy())
@@ -357,10 +358,85 @@ def _linearise_numba(
     c_blk, u = torch.from_numpy(c_blk), torch.from_numpy(u)
     if n == 0:
         return _System(None, None, None, c_blk, u)
-    ad = se3_adjoint(gij)
-    bmat = _pose_block(_expand_pair_blocks(torch.from_numpy(hjj), ad), graph, opts)
+    pil = _window_index(graph.pi, opts.t0, n).numpy().astype(np.int64)
+    pjl = _window_index(graph.pj, opts.t0, n).numpy().astype(np.int64)
+    bmat = np.zeros((b, 6 * n, 6 * n), dtype)
+    for e in range(b):
+        _pose_block_kernel(hjj[e], rot[e], trans[e], pil, pjl, n, bmat[e])
+    bmat = torch.from_numpy(bmat)
     emat = torch.from_numpy(emat[:, :n]).transpose(2, 3).reshape(b, 6 * n, m)
     return _System(bmat, emat, torch.from_numpy(v[:, :n]).reshape(b, 6 * n, 1), c_blk, u)
+
+
+@numba.njit(cache=True, nogil=True)
+def _pair_motions_kernel(poses, pi, pj, rot, trans):  # pragma: no cover - compiled
+    """rot (P, 3, 3), trans (P, 3) of ``G_ij = T_j T_i^-1`` for world-to-camera poses (N, 7)."""
+    ri = np.empty((3, 3), dtype=rot.dtype)
+    rj = np.empty((3, 3), dtype=rot.dtype)
+    for p in range(pi.shape[0]):
+        _quat_matrix(poses[pi[p], 3:], ri)
+        _quat_matrix(poses[pj[p], 3:], rj)
+        ti, tj = poses[pi[p], :3], poses[pj[p], :3]
+        for a in range(3):
+            for b in range(3):
+                rot[p, a, b] = rj[a, 0] * ri[b, 0] + rj[a, 1] * ri[b, 1] + rj[a, 2] * ri[b, 2]
+        for a in range(3):
+            trans[p, a] = tj[a] - (rot[p, a, 0] * ti[0] + rot[p, a, 1] * ti[1] + rot[p, a, 2] * ti[2])
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _quat_matrix(q, r):  # pragma: no cover - compiled
+    """Rotation matrix r (3, 3) of the unit quaternion q (x, y, z, w), as :func:`eventvo.geometry.lie.quat_to_matrix`."""
+    x, y, z, w = q[0], q[1], q[2], q[3]
+    r[0, 0], r[0, 1], r[0, 2] = 1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)
+    r[1, 0], r[1, 1], r[1, 2] = 2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)
+    r[2, 0], r[2, 1], r[2, 2] = 2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)
+
+
+@numba.njit(cache=True, nogil=True)
+def _pose_block_kernel(hjj, rot, trans, pil, pjl, n, out):  # pragma: no cover - compiled
+    """Adds into out (6n, 6n) the pose block of :func:`_pose_block` from the pairs' summed
+    ``H_jj`` (P, 6, 6), with ``H_ij = -Ad^T H_jj`` and ``H_ii = Ad^T H_jj Ad`` (:func:`_pair_blocks`);
+    pil, pjl (P,) are the pairs' window indices (n: fixed)."""
+    ad = np.zeros((6, 6), dtype=out.dtype)
+    hij = np.empty((6, 6), dtype=out.dtype)
+    for p in range(pil.shape[0]):
+        i, j = pil[p], pjl[p]
+        if i >= n and j >= n:
+            continue
+        r, t = rot[p], trans[p]
+        # Ad = [[R, hat(t) R], [0, R]]
+        for a in range(3):
+            for b in range(3):
+                ad[a, b] = r[a, b]
+                ad[3 + a, 3 + b] = r[a, b]
+        for b in range(3):
+            ad[0, 3 + b] = -t[2] * r[1, b] + t[1] * r[2, b]
+            ad[1, 3 + b] = t[2] * r[0, b] - t[0] * r[2, b]
+            ad[2, 3 + b] = -t[1] * r[0, b] + t[0] * r[1, b]
+        h = hjj[p]
+        for a in range(6):
+            for b in range(6):
+                acc = 0.0
+                for k in range(6):
+                    acc += ad[k, a] * h[k, b]
+                hij[a, b] = -acc
+        if j < n:
+            for a in range(6):
+                for b in range(6):
+                    out[6 * j + a, 6 * j + b] += h[a, b]
+        if i < n:
+            for a in range(6):
+                for b in range(6):
+                    acc = 0.0
+                    for k in range(6):
+                        acc += hij[a, k] * ad[k, b]
+                    out[6 * i + a, 6 * i + b] -= acc
+        if i < n and j < n:
+            for a in range(6):
+                for b in range(6):
+                    out[6 * i + a, 6 * j + b] += hij[a, b]
+                    out[6 * j + b, 6 * i + a] += hij[a, b]
 
 
 @numba.njit(cache=True, nogil=True)
