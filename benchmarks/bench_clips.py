@@ -93,8 +93,8 @@ def consecutive(trainer: Trainer, cfg, folders: list[str], stride: int) -> None:
                 angles.extend(np.degrees(np.arccos(np.clip(cos, -1.0, 1.0))))
                 ratios.append(ne[-1] / ne[0] * ng[0] / ng[-1])
         a = np.array(angles)
-        print(f"| {folder} | {len(ratios)} | {np.median(a):.1f} | {np.percentile(a, 90):.1f} | {np.median(ratios):.2f} |",
-              flush=True)
+        print(f"| {folder} | {len(ratios)} | {np.median(a):.1f} | {np.percentile(a, 90):.1f} | "
+              f"{np.median(ratios):.2f} |", flush=True)
 
 
 if __name__ == "__main__":

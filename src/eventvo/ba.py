@@ -386,7 +386,8 @@ def _pair_motions_kernel(poses, pi, pj, rot, trans):  # pragma: no cover - compi
 
 @numba.njit(cache=True, nogil=True, inline="always")
 def _quat_matrix(q, r):  # pragma: no cover - compiled
-    """Rotation matrix r (3, 3) of the unit quaternion q (x, y, z, w), as :func:`eventvo.geometry.lie.quat_to_matrix`."""
+    """Rotation matrix r (3, 3) of the unit quaternion q (x, y, z, w), as
+    :func:`eventvo.geometry.lie.quat_to_matrix`."""
     x, y, z, w = q[0], q[1], q[2], q[3]
     r[0, 0], r[0, 1], r[0, 2] = 1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)
     r[1, 0], r[1, 1], r[1, 2] = 2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)

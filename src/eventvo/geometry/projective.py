@@ -208,7 +208,8 @@ def flow_mag(
     """Optical-flow magnitude of edges, as used by the keyframe test.
 
     ``beta * |full flow| + (1 - beta) * |translation-only flow|`` per patch pixel, averaged over
-    the P x P pixels; the flow is measured from the patch's reprojection into its own frame.
+    the P x P pixels; the flow is measured from the patch's own pixels (its reprojection into its
+    own frame).
 
     Returns:
         (B, E) flow magnitudes (px).

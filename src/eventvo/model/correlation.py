@@ -220,7 +220,8 @@ class _NumbaCorrelation(torch.autograd.Function):
             fa = _numba_map(fm)
             grad_fm = np.zeros_like(fa)
             if len(ga):
-                _correlation_backward_kernel(ga, fa, xya, np.float32(lvl), fr, ctx.radius, grad_a, index, grad_g, grad_fm)
+                _correlation_backward_kernel(ga, fa, xya, np.float32(lvl), fr, ctx.radius, grad_a, index,
+                                             grad_g, grad_fm)
             grad_maps.append(torch.from_numpy(grad_fm) if ctx.needs_input_grad[5 + index] else None)
         return (torch.from_numpy(grad_g) if ctx.needs_input_grad[0] else None, None, None, None, None, *grad_maps)
 
@@ -288,7 +289,8 @@ def _correlation_kernel(g, fmap, xy, pool, frame, radius, out, level):  # pragma
 
 
 @numba.njit(fastmath={"nsz", "arcp", "contract", "afn", "reassoc"}, cache=True, nogil=True)
-def _correlation_backward_kernel(g, fmap, xy, pool, frame, radius, grad, level, grad_g, grad_fmap):  # pragma: no cover - compiled
+def _correlation_backward_kernel(g, fmap, xy, pool, frame, radius, grad, level, grad_g,
+                                 grad_fmap):  # pragma: no cover - compiled
     """Adds to grad_g (E, P², C) and grad_fmap (F, h, w, C) the gradients of :func:`_correlation_kernel`
     at ``level`` for the output gradient grad (E, 2r+1, 2r+1, P², L). Pixels with NaN or far-away
     coordinates, whose outputs do not depend on the features, get none.

@@ -109,7 +109,7 @@ def _numba_softmax_sum(logits: Tensor, values: Tensor, group: Tensor, groups: in
 
 
 # The torch ops take one pass each over (E, D) (max, gather, subtract, exp, two scatter-adds,
-# a product); at the paper's ~40k edges x 384 channels they cost a tenth of an update on a CPU.
+# a product); at 23k edges x 384 channels the two aggregations took a seventh of an update on a CPU.
 @numba.njit(fastmath={"nsz", "arcp", "contract", "afn", "reassoc"}, cache=True, nogil=True)
 def _softmax_sum_kernel(logits, values, group, out):  # pragma: no cover - compiled
     """out[g, d] = sum over edges e of group g of values[e, d] * softmax_g(logits[:, d])[e].
