@@ -13,8 +13,8 @@ sequences; how far they are from zero is how much of the training set it has not
 starting every 4 grids of every sequence of the folders (not the frame graph's draws), and per
 4-frame step of the last iteration the angle between the estimated and the true displacement
 (each in the step's first camera), and per clip the ratio of the last step's scale to the first's
-(1: no drift within the clip). The per-clip pose error does not see either: its clips move little
-and it is scored after a scale fit.
+(1: no drift within the clip); ``--clips`` does not apply. The per-clip pose error does not see
+either: its clips move little and it is scored after a scale fit.
 
     python benchmarks/bench_clips.py CKPT --config configs/train_compact_finetune4.yaml --folders data/val --consecutive 1
 """
@@ -51,7 +51,7 @@ def main() -> None:
         run = dataclasses.replace(cfg.run, out_dir=out, tensorboard=False, init=args.checkpoint)
         trainer = Trainer(dataclasses.replace(cfg, run=run), progress=False)
         if args.consecutive:
-            consecutive(trainer, cfg, args.folders, args.consecutive)
+            consecutive(trainer, cfg, args.folders, args.consecutive, args.seed)
             return
         print("| folder | clips | flow mean [px] | flow median [px] | px1 | pose mean | pose median |")
         print("|---|---:|---:|---:|---:|---:|---:|")
@@ -74,11 +74,11 @@ def _steps(poses: torch.Tensor) -> np.ndarray:
     return se3_compose(poses[:-4:4], se3_inverse(poses[4::4]))[:, :3].numpy()
 
 
-def consecutive(trainer: Trainer, cfg, folders: list[str], stride: int) -> None:
+def consecutive(trainer: Trainer, cfg, folders: list[str], stride: int, seed: int) -> None:
     print("| folder | clips | direction error median [deg] | p90 [deg] | scale last / first step, median |")
     print("|---|---:|---:|---:|---:|")
     for folder in folders:
-        clips = ClipDataset([folder], cfg.data, cfg.augment, cfg.model.bins, seed=0, augmentation=False)
+        clips = ClipDataset([folder], cfg.data, cfg.augment, cfg.model.bins, seed=seed, augmentation=False)
         angles, ratios = [], []
         for index, info in enumerate(clips.sequences):
             last_start = len(info.depth_t) - 1 - (cfg.data.frames - 1) * stride

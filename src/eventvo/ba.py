@@ -30,7 +30,7 @@ from torch import Tensor
 
 from .geometry.lie import se3_adjoint, se3_retr
 from .geometry.projective import MIN_DEPTH, PROJ_MIN_DEPTH, relative_poses, transform
-from .kernels import numba_applies
+from .kernels import index_array, numba_applies
 
 
 def bundle_adjust(
@@ -330,42 +330,36 @@ def _linearise_numba(
     (projection, mask, Jacobians and every sum of the normal equations), then the pose block
     from the pairs' ``H_jj`` as :func:`_pair_blocks` and :func:`_pose_block` build it."""
     c = patches.shape[-1] // 2
-    n, m, b = opts.n, graph.kx.shape[0], poses.shape[0]
-    pairs = graph.pi.shape[0]
-    pa, pb = graph.pi.numpy().astype(np.int64), graph.pj.numpy().astype(np.int64)
+    n, m, b, pairs = opts.n, graph.kx.shape[0], poses.shape[0], graph.pi.shape[0]
+    edges = [index_array(t) for t in (graph.ii, graph.jj, graph.kk, graph.ku, graph.pu)]
+    pi, pj = index_array(graph.pi), index_array(graph.pj)
+    il, jl, pil, pjl = (index_array(_window_index(t, opts.t0, n)) for t in (graph.ii, graph.jj, graph.pi, graph.pj))
     pose_a = np.ascontiguousarray(poses.numpy())
-    rot = np.empty((b, pairs, 3, 3), pose_a.dtype)
-    trans = np.empty((b, pairs, 3), pose_a.dtype)
-    for e in range(b):
-        _pair_motions_kernel(pose_a[e], pa, pb, rot[e], trans[e])
     centres = np.ascontiguousarray(patches[:, :, :, c, c].numpy())  # (B, M, 3)
     intr = np.ascontiguousarray(intrinsics.numpy())
     tgt, wgt = np.ascontiguousarray(target.numpy()), np.ascontiguousarray(weight.numpy())
-    index = [t.numpy().astype(np.int64) for t in (graph.ii, graph.jj, graph.kk, graph.ku, graph.pu)]
-    il = _window_index(graph.ii, opts.t0, n).numpy().astype(np.int64)
-    jl = _window_index(graph.jj, opts.t0, n).numpy().astype(np.int64)
-    dtype = centres.dtype
-    hjj = np.zeros((b, graph.pi.shape[0], 6, 6), dtype)
+    dtype = pose_a.dtype
+    rot = np.empty((b, pairs, 3, 3), dtype)
+    trans = np.empty((b, pairs, 3), dtype)
+    hjj = np.zeros((b, pairs, 6, 6), dtype)
     emat = np.zeros((b, n + 1, m, 6), dtype)
     v = np.zeros((b, n + 1, 6), dtype)
     c_blk = np.zeros((b, m), dtype)
     u = np.zeros((b, m), dtype)
+    bmat = np.zeros((b, 6 * n, 6 * n), dtype)
     height, width = opts.bounds
     for e in range(b):
-        _linearise_kernel(centres[e], intr[e], tgt[e], wgt[e], *index, il, jl, rot[e], trans[e], n,
+        _pair_motions_kernel(pose_a[e], pi, pj, rot[e], trans[e])
+        _linearise_kernel(centres[e], intr[e], tgt[e], wgt[e], *edges, il, jl, rot[e], trans[e], n,
                           float(height), float(width), float(opts.margin), float(opts.max_residual),
                           hjj[e], emat[e], v[e], c_blk[e], u[e])
+        if n:
+            _pose_block_kernel(hjj[e], rot[e], trans[e], pil, pjl, n, bmat[e])
     c_blk, u = torch.from_numpy(c_blk), torch.from_numpy(u)
     if n == 0:
         return _System(None, None, None, c_blk, u)
-    pil = _window_index(graph.pi, opts.t0, n).numpy().astype(np.int64)
-    pjl = _window_index(graph.pj, opts.t0, n).numpy().astype(np.int64)
-    bmat = np.zeros((b, 6 * n, 6 * n), dtype)
-    for e in range(b):
-        _pose_block_kernel(hjj[e], rot[e], trans[e], pil, pjl, n, bmat[e])
-    bmat = torch.from_numpy(bmat)
     emat = torch.from_numpy(emat[:, :n]).transpose(2, 3).reshape(b, 6 * n, m)
-    return _System(bmat, emat, torch.from_numpy(v[:, :n]).reshape(b, 6 * n, 1), c_blk, u)
+    return _System(torch.from_numpy(bmat), emat, torch.from_numpy(v[:, :n]).reshape(b, 6 * n, 1), c_blk, u)
 
 
 @numba.njit(cache=True, nogil=True)

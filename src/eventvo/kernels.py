@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import torch
 from torch import Tensor
 
@@ -15,4 +16,9 @@ def numba_applies(*tensors: Tensor, dtypes: tuple[torch.dtype, ...] = (torch.flo
     return len(kinds) == 1 and kinds <= set(dtypes) and all(t.device.type == "cpu" for t in tensors)
 
 
-__all__ = ["numba_applies"]
+def index_array(index: Tensor) -> np.ndarray:
+    """An int64 numpy copy of a CPU index tensor, as the kernels take their indices."""
+    return index.numpy().astype(np.int64)
+
+
+__all__ = ["index_array", "numba_applies"]

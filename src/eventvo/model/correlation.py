@@ -42,6 +42,8 @@ import torch
 import torch.nn.functional as F
 from torch import Tensor
 
+from ..kernels import index_array
+
 #: Default bound on the feature windows gathered at once (bytes).
 CHUNK_BYTES = 32 * 2**20
 #: Largest spread (pixels) of an edge's window corners that still uses one shared window.
@@ -229,7 +231,7 @@ class _NumbaCorrelation(torch.autograd.Function):
 def _numba_arrays(g: Tensor, xy: Tensor, frame: Tensor) -> tuple[np.ndarray, ...]:
     """The kernels' contiguous numpy views (copies where needed) of the edges' inputs."""
     return (np.ascontiguousarray(g.detach().numpy()), np.ascontiguousarray(xy.detach().numpy()),
-            frame.numpy().astype(np.int64))
+            index_array(frame))
 
 
 def _numba_map(fmap: Tensor) -> np.ndarray:

@@ -17,7 +17,7 @@ import numpy as np
 import torch
 from torch import Tensor, nn
 
-from ..kernels import numba_applies
+from ..kernels import index_array, numba_applies
 
 #: LayerNorm epsilon of every norm in the operator (the official value).
 NORM_EPS = 1e-3
@@ -101,7 +101,7 @@ def _numba_softmax_sum(logits: Tensor, values: Tensor, group: Tensor, groups: in
     rounding; NaN and infinite logits give NaN for their group and channel, as there)."""
     lg = np.ascontiguousarray(logits.detach().numpy())
     vl = np.ascontiguousarray(values.detach().numpy())
-    gr = group.numpy().astype(np.int64)
+    gr = index_array(group)
     out = np.empty((lg.shape[0], groups, lg.shape[2]), dtype=np.float32)
     for i in range(lg.shape[0]):
         _softmax_sum_kernel(lg[i], vl[i], gr, out[i])
