@@ -7,8 +7,9 @@ from dataclasses import dataclass
 import pytest
 import torch
 
-from eventvo.ba import bundle_adjust
+from eventvo.ba import _retract_kernel, bundle_adjust
 from eventvo.geometry import se3_exp, se3_inverse, se3_log, se3_compose, se3_retr, transform
+from eventvo.geometry.lie import small_angle_sq
 
 HEIGHT, WIDTH = 60, 80
 BOUNDS = (HEIGHT, WIDTH)
@@ -200,18 +201,21 @@ def test_gradient_reaches_initial_poses_and_patches():
     assert torch.isfinite(patches0.grad).all() and patches0.grad[:, :, 2].abs().sum() > 0
 
 
+@pytest.mark.parametrize("grad", [True, False], ids=["torch", "numba"])
 @pytest.mark.parametrize("structure_only", [False, True])
-def test_failed_cholesky_gives_no_update(structure_only):
+def test_failed_cholesky_gives_no_update(structure_only, grad):
     problem = make_problem(frames=4, per_frame=4, reach=2)
     poses0, patches0 = perturb(problem, 1, 4)
-    poses0.requires_grad_(True)
-    weight = torch.zeros(1, problem.ii.shape[0], 2, dtype=torch.float64, requires_grad=True)
+    poses0.requires_grad_(grad)
+    weight = torch.zeros(1, problem.ii.shape[0], 2, dtype=torch.float64, requires_grad=grad)
     # all weights zero and no pose damping: the Schur complement is exactly 0
     poses, patches = bundle_adjust(
         poses0, patches0, problem.intrinsics, problem.target, weight, 0.0, problem.ii, problem.jj,
         problem.kk, 1, 4, BOUNDS, pose_damping=0.0, pose_lm=0.0, structure_only=structure_only,
     )
     assert torch.equal(poses, poses0) and torch.equal(patches, patches0)
+    if not grad:
+        return
     (poses.square().sum() + patches.square().sum()).backward()
     assert torch.isfinite(poses0.grad).all() and torch.isfinite(weight.grad).all()
 
@@ -337,9 +341,11 @@ def test_bad_window_raises(kwargs):
 
 @pytest.mark.parametrize("dtype,tol", [(torch.float64, 1e-9), (torch.float32, 2e-4)])
 @pytest.mark.parametrize("t0,t1,structure_only", [(2, 7, False), (1, 4, False), (0, 0, True)])
-def test_numba_linearisation_matches_the_torch_path(dtype, tol, t0, t1, structure_only):
-    """The CPU kernel (inputs without gradient) against the torch ops (inputs with gradient),
-    with noisy weights, a second batch element, and edges every gate must drop."""
+@pytest.mark.parametrize("per_patch_lmbda", [False, True])
+def test_numba_step_matches_the_torch_path(dtype, tol, t0, t1, structure_only, per_patch_lmbda):
+    """The CPU kernels (inputs without gradient) against the torch ops (inputs with gradient),
+    with noisy weights, a per-patch or scalar depth damping, a second batch element, and edges
+    every gate must drop."""
     problem = make_problem(seed=3, dtype=dtype)
     poses, patches = perturb(problem, 1, 7, seed=5)
     poses = torch.cat([poses, se3_retr(poses, 0.01 * torch.ones(1, 7, 6, dtype=dtype))])
@@ -351,7 +357,8 @@ def test_numba_linearisation_matches_the_torch_path(dtype, tol, t0, t1, structur
     target[:, :7] += 400.0  # residual gate
     patches[:, :3, 0] -= 200.0  # margin gate
     patches[1, 5:9, 2] = -1.0  # behind the target cameras: validity gate
-    args = (problem.intrinsics.expand(2, -1, -1), target, weight, 1e-4, problem.ii, problem.jj, problem.kk,
+    lmbda = torch.rand(2, patches.shape[1], generator=g, dtype=dtype) * 1e-2 if per_patch_lmbda else 1e-4
+    args = (problem.intrinsics.expand(2, -1, -1), target, weight, lmbda, problem.ii, problem.jj, problem.kk,
             t0, t1, BOUNDS)
     fast = bundle_adjust(poses, patches, *args, structure_only=structure_only)
     slow = bundle_adjust(poses.clone().requires_grad_(), patches, *args, structure_only=structure_only)
@@ -359,3 +366,16 @@ def test_numba_linearisation_matches_the_torch_path(dtype, tol, t0, t1, structur
     torch.testing.assert_close(fast[1], slow[1].detach(), rtol=tol, atol=tol)
     moved = (fast[1] - patches).abs().amax() if structure_only else (fast[0] - poses).abs().amax()
     assert moved > 1e-4  # the systems were not empty
+
+
+@pytest.mark.parametrize("dtype,tol", [(torch.float64, 1e-12), (torch.float32, 2e-6)])
+def test_numba_retraction_matches_se3_retr(dtype, tol):
+    """Both branches of the exponential: angles below and above the series threshold."""
+    g = torch.Generator().manual_seed(0)
+    poses = se3_retr(torch.zeros(6, 7, dtype=dtype).index_fill(1, torch.tensor([6]), 1.0),
+                     torch.randn(6, 6, generator=g, dtype=dtype))
+    dx = torch.randn(6, 6, generator=g, dtype=dtype)
+    dx[:, 3:] *= torch.tensor([1e-5, 1e-3, 0.05, 0.3, 1.0, 3.0], dtype=dtype)[:, None]
+    out = poses.numpy().copy()
+    _retract_kernel(out, dx.numpy(), small_angle_sq(dtype))
+    torch.testing.assert_close(torch.from_numpy(out), se3_retr(poses, dx), rtol=tol, atol=tol)

@@ -14,8 +14,10 @@ are accumulated with ``index_add`` over edges, the depth block C is diagonal, so
 solved from the dense Schur complement ``S = B - E C^-1 E^T`` by Cholesky and the depths follow
 by back-substitution. Everything stays on the autograd graph: gradients reach ``target``,
 ``weight``, ``lmbda`` and the initial poses and patches (training back-propagates through it).
-When no gradient is needed (the tracker) on a CPU, a numba kernel linearises the system in one
-pass over the edges instead (the same normal equations up to rounding); the solve is shared.
+When no gradient is needed (the tracker) on a CPU, numba kernels run the whole iteration instead:
+one pass over the edges for the normal equations, the Schur solve and the retraction (the same
+values up to rounding, tested against the torch path), because at the tracker's sizes the cost
+of the torch path was its per-op overhead.
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from .geometry.lie import se3_adjoint, se3_retr
+from .geometry.lie import se3_adjoint, se3_retr, small_angle_sq
 from .geometry.projective import MIN_DEPTH, PROJ_MIN_DEPTH, relative_poses, transform
 from .kernels import index_array, numba_applies
 
@@ -257,6 +259,9 @@ def _step(
     lmbda: float | Tensor, graph: _Graph, opts: _Options,
 ) -> tuple[Tensor, Tensor]:
     """One Gauss-Newton iteration: linearise, solve, retract."""
+    tensors = (poses, patches, intrinsics, target, weight) + ((lmbda,) if isinstance(lmbda, Tensor) else ())
+    if numba_applies(*tensors, dtypes=(torch.float32, torch.float64)):
+        return _step_numba(poses, patches, intrinsics, target, weight, lmbda, graph, opts)
     system = _linearise(poses, patches, intrinsics, target, weight, graph, opts)
     dx, dz, ok = _solve(system, lmbda, opts)
     rows = patches[:, graph.kx]  # (B, m, 3, P, P)
@@ -289,8 +294,6 @@ def _linearise(
     graph: _Graph, opts: _Options,
 ) -> _System:
     """Residuals, Jacobians and the accumulated normal equations at the current estimate."""
-    if numba_applies(poses, patches, intrinsics, target, weight, dtypes=(torch.float32, torch.float64)):
-        return _linearise_numba(poses, patches, intrinsics, target, weight, graph, opts)
     c = patches.shape[-1] // 2
     # only the centre pixel enters the residual: reproject 1 x 1 patches
     coords, valid, (ji, jjac, jz) = transform(
@@ -322,13 +325,47 @@ def _linearise(
     return _System(bmat, emat, v, c_blk, u)
 
 
-def _linearise_numba(
+def _step_numba(
+    poses: Tensor, patches: Tensor, intrinsics: Tensor, target: Tensor, weight: Tensor,
+    lmbda: float | Tensor, graph: _Graph, opts: _Options,
+) -> tuple[Tensor, Tensor]:
+    """:func:`_step` by numba kernels (CPU, no gradient): the same iteration without a torch op
+    between the edges and the new estimate, whose per-op overhead dominated at the tracker's
+    sizes (a few poses, a few hundred patches)."""
+    bmat, emat, v, c_blk, u = _normal_equations_numba(poses, patches, intrinsics, target, weight, graph, opts)
+    b, m, n = poses.shape[0], c_blk.shape[1], opts.n
+    dtype = c_blk.dtype
+    lam = np.broadcast_to(np.asarray(lmbda.numpy() if isinstance(lmbda, Tensor) else lmbda, dtype), (b, m))
+    dx = np.zeros((b, n, 6), dtype)
+    dz = np.zeros((b, m), dtype)
+    new_poses = poses.numpy().copy()
+    new_patches = patches.numpy().copy()
+    kx = index_array(graph.kx)
+    small = small_angle_sq(poses.dtype)
+    for e in range(b):
+        if not _solve_kernel(bmat[e], emat[e], v[e], c_blk[e], u[e], np.ascontiguousarray(lam[e]),
+                             opts.pose_damping, opts.pose_lm, n, dx[e], dz[e]):
+            continue
+        depth = new_patches[e, kx, 2] + dz[e][:, None, None]
+        new_patches[e, kx, 2] = np.clip(depth, opts.min_disp, opts.max_disp)
+        if n:
+            _retract_kernel(new_poses[e, opts.t0 : opts.t0 + n], dx[e], small)
+    return torch.from_numpy(new_poses), torch.from_numpy(new_patches)
+
+
+def _normal_equations_numba(
     poses: Tensor, patches: Tensor, intrinsics: Tensor, target: Tensor, weight: Tensor,
     graph: _Graph, opts: _Options,
-) -> _System:
-    """:func:`_linearise` by numba kernels: the frame pairs' motions, one pass over the edges
-    (projection, mask, Jacobians and every sum of the normal equations), then the pose block
-    from the pairs' ``H_jj`` as :func:`_pair_blocks` and :func:`_pose_block` build it."""
+) -> tuple[np.ndarray, ...]:
+    """The normal equations of :func:`_linearise` by numba kernels: the frame pairs' motions, one
+    pass over the edges (projection, mask, Jacobians and every sum), then the pose block from the
+    pairs' ``H_jj`` as :func:`_pair_blocks` and :func:`_pose_block` build it.
+
+    Returns:
+        numpy arrays ``B`` (b, 6n, 6n), ``E`` (b, n + 1, m, 6) (``E[6 f + a, q]`` of
+        :class:`_System` at ``[f, q, a]``; slot n collects the fixed frames), ``v`` (b, n + 1, 6),
+        ``C`` (b, m) and ``u`` (b, m).
+    """
     c = patches.shape[-1] // 2
     n, m, b, pairs = opts.n, graph.kx.shape[0], poses.shape[0], graph.pi.shape[0]
     edges = [index_array(t) for t in (graph.ii, graph.jj, graph.kk, graph.ku, graph.pu)]
@@ -355,11 +392,153 @@ def _linearise_numba(
                           hjj[e], emat[e], v[e], c_blk[e], u[e])
         if n:
             _pose_block_kernel(hjj[e], rot[e], trans[e], pil, pjl, n, bmat[e])
-    c_blk, u = torch.from_numpy(c_blk), torch.from_numpy(u)
+    return bmat, emat, v, c_blk, u
+
+
+@numba.njit(cache=True, nogil=True)
+def _solve_kernel(bmat, emat, v, c_blk, u, lmbda, pose_damping, pose_lm, n, dx, dz):  # pragma: no cover - compiled
+    """:func:`_solve` for one batch element: writes dx (n, 6) and dz (m,), returns ok.
+
+    bmat (6n, 6n), emat (n + 1, m, 6), v (n + 1, 6), c_blk, u, lmbda (m,). Not ok (the Schur
+    complement not positive definite, or anything not finite): dx and dz are left as they are
+    (zero), as the torch path makes no update then.
+    """
+    m = c_blk.shape[0]
+    q = np.zeros(m, dtype=c_blk.dtype)
+    for k in range(m):
+        den = c_blk[k] + lmbda[k]
+        if den > 0:
+            q[k] = 1.0 / den
     if n == 0:
-        return _System(None, None, None, c_blk, u)
-    emat = torch.from_numpy(emat[:, :n]).transpose(2, 3).reshape(b, 6 * n, m)
-    return _System(torch.from_numpy(bmat), emat, torch.from_numpy(v[:, :n]).reshape(b, 6 * n, 1), c_blk, u)
+        for k in range(m):
+            z = q[k] * u[k]
+            if not math.isfinite(z):
+                dz[:] = 0.0
+                return False
+            dz[k] = z
+        return True
+    size = 6 * n
+    s = bmat.copy()
+    y = np.empty(size, dtype=bmat.dtype)
+    for f in range(n):
+        for a in range(6):
+            y[6 * f + a] = v[f, a]
+    # S = B - E diag(q) E^T and y = v - E diag(q) u; a patch's column of E is zero outside the
+    # few frames its edges reach, so only those frames' pairs are visited.
+    active = np.empty(n, dtype=np.int64)
+    for k in range(m):
+        count = 0
+        for f in range(n):
+            for a in range(6):
+                if emat[f, k, a] != 0.0:
+                    active[count] = f
+                    count += 1
+                    break
+        for x in range(count):
+            f = active[x]
+            for a in range(6):
+                ea = emat[f, k, a] * q[k]
+                y[6 * f + a] -= ea * u[k]
+                for z in range(count):
+                    g = active[z]
+                    for b in range(6):
+                        s[6 * f + a, 6 * g + b] -= ea * emat[g, k, b]
+    for i in range(size):
+        s[i, i] += pose_damping + pose_lm * s[i, i]
+    for i in range(size):
+        if not math.isfinite(y[i]):
+            return False
+        for j in range(size):
+            if not math.isfinite(s[i, j]):
+                return False
+    # Cholesky S = L L^T in place (lower triangle), then two triangular solves.
+    for j in range(size):
+        d = s[j, j]
+        for k in range(j):
+            d -= s[j, k] * s[j, k]
+        if not d > 0.0:
+            return False
+        d = math.sqrt(d)
+        s[j, j] = d
+        for i in range(j + 1, size):
+            acc = s[i, j]
+            for k in range(j):
+                acc -= s[i, k] * s[j, k]
+            s[i, j] = acc / d
+    for i in range(size):
+        acc = y[i]
+        for k in range(i):
+            acc -= s[i, k] * y[k]
+        y[i] = acc / s[i, i]
+    for i in range(size - 1, -1, -1):
+        acc = y[i]
+        for k in range(i + 1, size):
+            acc -= s[k, i] * y[k]
+        y[i] = acc / s[i, i]
+    for k in range(m):
+        acc = u[k]
+        for f in range(n):
+            for a in range(6):
+                acc -= emat[f, k, a] * y[6 * f + a]
+        z = q[k] * acc
+        if not math.isfinite(z):
+            dz[:] = 0.0
+            return False
+        dz[k] = z
+    for f in range(n):
+        for a in range(6):
+            dx[f, a] = y[6 * f + a]
+    return True
+
+
+@numba.njit(cache=True, nogil=True)
+def _retract_kernel(poses, dx, small_angle_sq):  # pragma: no cover - compiled
+    """``poses[f] = Exp(dx[f]) * poses[f]`` in place, quaternion renormalised, for (n, 7) poses
+    and (n, 6) increments (tau, phi), as :func:`eventvo.geometry.lie.se3_retr` computes it (the
+    same series below ``small_angle_sq``)."""
+    for f in range(poses.shape[0]):
+        tau, phi = dx[f, :3], dx[f, 3:]
+        theta_sq = phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2]
+        if theta_sq < small_angle_sq:
+            t4 = theta_sq * theta_sq
+            ca = 0.5 - theta_sq / 24.0 + t4 / 720.0
+            cb = 1.0 / 6.0 - theta_sq / 120.0 + t4 / 5040.0
+            imag = 0.5 - theta_sq / 48.0 + t4 / 3840.0
+            real = 1.0 - theta_sq / 8.0 + t4 / 384.0
+        else:
+            theta = math.sqrt(theta_sq)
+            half_sin = math.sin(0.5 * theta)
+            ca = 2.0 * half_sin * half_sin / theta_sq
+            cb = (theta - math.sin(theta)) / (theta_sq * theta)
+            imag = half_sin / theta
+            real = math.cos(0.5 * theta)
+        pt = _cross3(phi[0], phi[1], phi[2], tau[0], tau[1], tau[2])
+        ppt = _cross3(phi[0], phi[1], phi[2], pt[0], pt[1], pt[2])
+        ta = (tau[0] + ca * pt[0] + cb * ppt[0], tau[1] + ca * pt[1] + cb * ppt[1],
+              tau[2] + ca * pt[2] + cb * ppt[2])
+        ax, ay, az, aw = imag * phi[0], imag * phi[1], imag * phi[2], real
+        tx, ty, tz = poses[f, 0], poses[f, 1], poses[f, 2]
+        bx, by, bz, bw = poses[f, 3], poses[f, 4], poses[f, 5], poses[f, 6]
+        # R(qa) tb + ta with R(q) p = p + w uv + qv x uv, uv = 2 qv x p
+        uv = _cross3(ax, ay, az, tx, ty, tz)
+        uv = (2.0 * uv[0], 2.0 * uv[1], 2.0 * uv[2])
+        quv = _cross3(ax, ay, az, uv[0], uv[1], uv[2])
+        poses[f, 0] = tx + aw * uv[0] + quv[0] + ta[0]
+        poses[f, 1] = ty + aw * uv[1] + quv[1] + ta[1]
+        poses[f, 2] = tz + aw * uv[2] + quv[2] + ta[2]
+        # qa * qb, then renormalised
+        cr = _cross3(ax, ay, az, bx, by, bz)
+        qx = aw * bx + bw * ax + cr[0]
+        qy = aw * by + bw * ay + cr[1]
+        qz = aw * bz + bw * az + cr[2]
+        qw = aw * bw - (ax * bx + ay * by + az * bz)
+        norm = math.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
+        poses[f, 3], poses[f, 4], poses[f, 5], poses[f, 6] = qx / norm, qy / norm, qz / norm, qw / norm
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _cross3(ax, ay, az, bx, by, bz):  # pragma: no cover - compiled
+    return ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
 
 
 @numba.njit(cache=True, nogil=True)

@@ -19,7 +19,7 @@ import torch
 from torch import Tensor
 
 
-def _small_angle_sq(dtype: torch.dtype) -> float:
+def small_angle_sq(dtype: torch.dtype) -> float:
     """Squared angle below which the Taylor branches are used.
 
     The closed forms of V and V^-1 cancel catastrophically for small angles (float32 loses all
@@ -127,7 +127,7 @@ def matrix_to_quat(r: Tensor) -> Tensor:
 def so3_exp(phi: Tensor) -> Tensor:
     """Exponential map of so(3): (..., 3) rotation vectors -> (..., 4) unit quaternions."""
     theta_sq = _dot(phi, phi)
-    small = theta_sq < _small_angle_sq(phi.dtype)
+    small = theta_sq < small_angle_sq(phi.dtype)
     theta = torch.sqrt(torch.where(small, torch.ones_like(theta_sq), theta_sq))
     theta_p4 = theta_sq * theta_sq
     imag = torch.where(
@@ -142,7 +142,7 @@ def so3_log(q: Tensor) -> Tensor:
     q = torch.where(q[..., 3:] < 0, -q, q)
     v, w = q[..., :3], q[..., 3:]
     n_sq = _dot(v, v)
-    small = n_sq < _small_angle_sq(q.dtype)
+    small = n_sq < small_angle_sq(q.dtype)
     n = torch.sqrt(torch.where(small, torch.ones_like(n_sq), n_sq))
     # small branch: theta / n = 2 atan(x) / (x w) with x = n / w, expanded in x (w ~ 1 there)
     w_safe = torch.where(small, w, torch.ones_like(w))
@@ -191,7 +191,7 @@ def se3_act4(x: Tensor, p: Tensor) -> Tensor:
 
 def _se3_v_coeffs(theta_sq: Tensor) -> tuple[Tensor, Tensor]:
     """Coefficients (a, b) of ``V = I + a K + b K^2`` (left Jacobian of SO(3)), K = hat(phi)."""
-    small = theta_sq < _small_angle_sq(theta_sq.dtype)
+    small = theta_sq < small_angle_sq(theta_sq.dtype)
     safe_sq = torch.where(small, torch.ones_like(theta_sq), theta_sq)
     theta = torch.sqrt(safe_sq)
     theta_p4 = theta_sq * theta_sq
@@ -218,7 +218,7 @@ def se3_log(x: Tensor) -> Tensor:
     t = x[..., :3]
     phi = so3_log(x[..., 3:])
     theta_sq = _dot(phi, phi)
-    small = theta_sq < _small_angle_sq(theta_sq.dtype)
+    small = theta_sq < small_angle_sq(theta_sq.dtype)
     safe_sq = torch.where(small, torch.ones_like(theta_sq), theta_sq)
     half = 0.5 * torch.sqrt(safe_sq)
     # V^-1 = I - K/2 + c K^2 with c = (1 - (t/2) cot(t/2)) / t^2 (no 1 - cos(t) to cancel)

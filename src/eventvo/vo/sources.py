@@ -114,16 +114,13 @@ class NetworkSource(UpdateSource):
     context features of its patches, live in ring buffers of ``capacity`` slots.
 
     Args:
-        model: the network (its device is used as is; its convolution weights are made channels-last
-            in place, which changes no value).
+        model: the network (its device is used as is).
         sampling: patch-selection method (None: the network's inference default).
         mixed_precision: fp16 autocast on CUDA (the paper's inference); ignored on CPU.
     """
 
     def __init__(self, model: DEVONet, sampling: str | None = None, mixed_precision: bool = True):
-        # Channels-last convolutions are ~13 % faster for the compact encoders on CPU (oneDNN)
-        # and the preferred layout on GPU; the values are unchanged.
-        self.model = model.eval().to(memory_format=torch.channels_last)
+        self.model = model.eval()
         cfg = model.config
         self.hidden_dim = cfg.context_dim
         self.patch_size = cfg.patch_size
@@ -158,8 +155,7 @@ class NetworkSource(UpdateSource):
     def extract(self, voxel: Tensor, t_us: int, slot: int, generator: torch.Generator) -> Tensor:
         m = self._per_frame
         with self._autocast(voxel.device):
-            out = self.model.patchify(voxel[None].contiguous(memory_format=torch.channels_last), patches_per_frame=m,
-                                      method=self.sampling, generator=generator)
+            out = self.model.patchify(voxel[None], patches_per_frame=m, method=self.sampling, generator=generator)
             levels = self.model.pyramid(out.fmap[:, None])
         gmap, imap = out.gmap[0], out.imap[0, :, :, 0, 0]
         if self._gmap is None:
