@@ -2,6 +2,7 @@
 
     python benchmarks/bench_vo.py --size compact --config cpu-fast --grids 2000 --threads 2
     python benchmarks/bench_vo.py --size devo --config paper --grids 60 --threads 1 --set keyframe_threshold=0
+    python benchmarks/bench_vo.py --size devo --config paper --grids 1000 --device cuda
 
 The input is a simulated room seen along a ``forward`` trajectory, one voxel grid per 50 ms at
 240x180: frames are rendered (not event-simulated, which would take far longer than the tracking)
@@ -12,7 +13,9 @@ keyframe test removes most frames and the window holds fewer edges than with rea
 ``--set keyframe_threshold=0`` keeps every frame, the most edges the windows allow.
 ``--correlation torch`` times the torch correlation instead of the CPU's numba kernel;
 ``--system-heap`` leaves glibc's allocator as it is (the CLI keeps freed memory on the heap,
-:func:`eventvo.heap.retain_heap`). Only
+:func:`eventvo.heap.retain_heap`). ``--device cuda`` tracks on a GPU (the voxel grids are made on
+the CPU and moved with each call, as ``eventvo run`` does; the clock stops after the device
+has finished each grid; the matmul peak and the resident memory stay the CPU's). Only
 ``Tracker.track`` is timed. Reported: grids/s after the first ``--warmup`` grids, the median time per grid over grids
 100-200 and over the last 100 (cost must not grow with the sequence), edges and frames in the
 window at the end, resident memory after 200 grids and at the end, peak RSS, the network's
@@ -32,6 +35,8 @@ import numpy as np
 import torch
 import yaml
 
+from eventvo.device import resolve_device
+from eventvo.errors import ConfigError
 from eventvo.events import Calibration
 from eventvo.heap import retain_heap
 from eventvo.model import DEVONet, ModelConfig, network_cost
@@ -100,9 +105,14 @@ def main() -> None:
     ap.add_argument("--correlation", default="auto", choices=("auto", "torch", "numba"),
                     help="correlation kernel (default auto: numba on a CPU)")
     ap.add_argument("--peak", action="store_true", help="only measure the matmul peak")
+    ap.add_argument("--device", default="cpu", help="cpu, cuda or cuda:K")
     ap.add_argument("--system-heap", action="store_true",
                     help="leave glibc's allocator as it is (the CLI calls eventvo.heap.retain_heap)")
     args = ap.parse_args()
+    try:
+        device = resolve_device(args.device, "--device")
+    except ConfigError as exc:
+        ap.error(str(exc))
     if not args.system_heap:
         retain_heap()
 
@@ -117,12 +127,14 @@ def main() -> None:
     overrides = {k: yaml.safe_load(v) for k, v in (item.split("=", 1) for item in args.set)}
     config = dataclasses.replace(load_vo_config(args.config), motion_probe_px=0.0, **overrides)
     calib, stream = voxel_stream(args.grids, args.seed)
-    tracker = Tracker(model, calib, config, seed=args.seed)
+    tracker = Tracker(model, calib, config, device=device, seed=args.seed)
+    sync = torch.cuda.synchronize if device.type == "cuda" else (lambda: None)
     times, edges = [], []
     rss_200 = float("nan")
     for k, (t, voxel) in enumerate(stream):
         start = time.perf_counter()
-        tracker.track(t, voxel)
+        tracker.track(t, voxel.to(device))
+        sync()
         times.append(time.perf_counter() - start)
         edges.append(tracker.graph.num_edges)
         if k + 1 == 200:
@@ -138,7 +150,7 @@ def main() -> None:
     s = tracker.stats
     print(f"network {args.size} ({cost.parameters:,} parameters), config {args.config} {' '.join(args.set)} "
           f"({config.patches_per_frame} patches, windows {config.patch_lifetime}/{config.removal_window}/"
-          f"{config.optimization_window}), {args.threads} threads, correlation kernel {args.correlation}")
+          f"{config.optimization_window}), {args.threads} threads, device {device}, correlation kernel {args.correlation}")
     print(f"grids {len(times)}: {1 / steady.mean():.1f} grids/s after {args.warmup} (mean {1000 * steady.mean():.1f} ms, "
           f"median {1000 * np.median(steady):.1f} ms); finish {finish_s:.2f} s; trajectory {len(traj)} poses")
     if len(times) >= 200:
