@@ -26,6 +26,7 @@ def test_torchrun_two_processes(tiny_data, tmp_path, tiny_config):
     )
     assert proc.returncode == 0, proc.stderr[-2000:]
     assert proc.stdout.count("trained 2 steps") == 1  # only rank 0 reports
+    assert "Grad strides do not match bucket view strides" not in proc.stderr  # layouts agree
     _, meta = load_checkpoint(out / "checkpoints" / "step_00000002.pt")
     assert meta["trained_steps"] == 2
 

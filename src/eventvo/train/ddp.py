@@ -74,6 +74,10 @@ def wrap(model: nn.Module, ctx: DistContext) -> nn.Module:
     if not ctx.distributed:
         return model
     ids = [ctx.device.index] if ctx.device.type == "cuda" else None
+    # The encoders see channels-last inputs (Patchifier.forward), so their weight gradients come
+    # out channels-last; weights in the same layout give DDP's buckets matching strides (else it
+    # warns and copies every step). The values are unchanged.
+    model = model.to(memory_format=torch.channels_last)
     return nn.parallel.DistributedDataParallel(model, device_ids=ids)
 
 
