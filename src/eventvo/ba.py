@@ -538,6 +538,7 @@ def _retract_kernel(poses, dx, small_angle_sq):  # pragma: no cover - compiled
 
 @numba.njit(cache=True, nogil=True, inline="always")
 def _cross3(ax, ay, az, bx, by, bz):  # pragma: no cover - compiled
+    """The cross product (a x b) of two 3-vectors given by their components, as a tuple."""
     return ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
 
 
