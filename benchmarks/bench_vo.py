@@ -150,7 +150,8 @@ def main() -> None:
     s = tracker.stats
     print(f"network {args.size} ({cost.parameters:,} parameters), config {args.config} {' '.join(args.set)} "
           f"({config.patches_per_frame} patches, windows {config.patch_lifetime}/{config.removal_window}/"
-          f"{config.optimization_window}), {args.threads} threads, device {device}, correlation kernel {args.correlation}")
+          f"{config.optimization_window}), {args.threads} threads, device {device}, "
+          f"correlation kernel {args.correlation}")
     print(f"grids {len(times)}: {1 / steady.mean():.1f} grids/s after {args.warmup} (mean {1000 * steady.mean():.1f} ms, "
           f"median {1000 * np.median(steady):.1f} ms); finish {finish_s:.2f} s; trajectory {len(traj)} poses")
     if len(times) >= 200:
