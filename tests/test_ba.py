@@ -7,9 +7,8 @@ from dataclasses import dataclass
 import pytest
 import torch
 
-from eventvo.ba import _retract_kernel, bundle_adjust
+from eventvo.ba import bundle_adjust
 from eventvo.geometry import se3_exp, se3_inverse, se3_log, se3_compose, se3_retr, transform
-from eventvo.geometry.lie import small_angle_sq
 
 HEIGHT, WIDTH = 60, 80
 BOUNDS = (HEIGHT, WIDTH)
@@ -366,16 +365,3 @@ def test_numba_step_matches_the_torch_path(dtype, tol, t0, t1, structure_only, p
     torch.testing.assert_close(fast[1], slow[1].detach(), rtol=tol, atol=tol)
     moved = (fast[1] - patches).abs().amax() if structure_only else (fast[0] - poses).abs().amax()
     assert moved > 1e-4  # the systems were not empty
-
-
-@pytest.mark.parametrize("dtype,tol", [(torch.float64, 1e-12), (torch.float32, 2e-6)])
-def test_numba_retraction_matches_se3_retr(dtype, tol):
-    """Both branches of the exponential: angles below and above the series threshold."""
-    g = torch.Generator().manual_seed(0)
-    poses = se3_retr(torch.zeros(6, 7, dtype=dtype).index_fill(1, torch.tensor([6]), 1.0),
-                     torch.randn(6, 6, generator=g, dtype=dtype))
-    dx = torch.randn(6, 6, generator=g, dtype=dtype)
-    dx[:, 3:] *= torch.tensor([1e-5, 1e-3, 0.05, 0.3, 1.0, 3.0], dtype=dtype)[:, None]
-    out = poses.numpy().copy()
-    _retract_kernel(out, dx.numpy(), small_angle_sq(dtype))
-    torch.testing.assert_close(torch.from_numpy(out), se3_retr(poses, dx), rtol=tol, atol=tol)

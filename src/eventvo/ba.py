@@ -30,6 +30,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
+from .geometry.kernels import pair_motions, se3_retract
 from .geometry.lie import se3_adjoint, se3_retr, small_angle_sq
 from .geometry.projective import MIN_DEPTH, PROJ_MIN_DEPTH, relative_poses, transform
 from .kernels import index_array, numba_applies
@@ -349,7 +350,7 @@ def _step_numba(
         depth = new_patches[e, kx, 2] + dz[e][:, None, None]
         new_patches[e, kx, 2] = np.clip(depth, opts.min_disp, opts.max_disp)
         if n:
-            _retract_kernel(new_poses[e, opts.t0 : opts.t0 + n], dx[e], small)
+            se3_retract(new_poses[e, opts.t0 : opts.t0 + n], dx[e], small)
     return torch.from_numpy(new_poses), torch.from_numpy(new_patches)
 
 
@@ -386,7 +387,7 @@ def _normal_equations_numba(
     bmat = np.zeros((b, 6 * n, 6 * n), dtype)
     height, width = opts.bounds
     for e in range(b):
-        _pair_motions_kernel(pose_a[e], pi, pj, rot[e], trans[e])
+        pair_motions(pose_a[e], pi, pj, rot[e], trans[e])
         _linearise_kernel(centres[e], intr[e], tgt[e], wgt[e], *edges, il, jl, rot[e], trans[e], n,
                           float(height), float(width), float(opts.margin), float(opts.max_residual),
                           hjj[e], emat[e], v[e], c_blk[e], u[e])
@@ -489,83 +490,6 @@ def _solve_kernel(bmat, emat, v, c_blk, u, lmbda, pose_damping, pose_lm, n, dx, 
         for a in range(6):
             dx[f, a] = y[6 * f + a]
     return True
-
-
-@numba.njit(cache=True, nogil=True)
-def _retract_kernel(poses, dx, small_angle_sq):  # pragma: no cover - compiled
-    """``poses[f] = Exp(dx[f]) * poses[f]`` in place, quaternion renormalised, for (n, 7) poses
-    and (n, 6) increments (tau, phi), as :func:`eventvo.geometry.lie.se3_retr` computes it (the
-    same series below ``small_angle_sq``)."""
-    for f in range(poses.shape[0]):
-        tau, phi = dx[f, :3], dx[f, 3:]
-        theta_sq = phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2]
-        if theta_sq < small_angle_sq:
-            t4 = theta_sq * theta_sq
-            ca = 0.5 - theta_sq / 24.0 + t4 / 720.0
-            cb = 1.0 / 6.0 - theta_sq / 120.0 + t4 / 5040.0
-            imag = 0.5 - theta_sq / 48.0 + t4 / 3840.0
-            real = 1.0 - theta_sq / 8.0 + t4 / 384.0
-        else:
-            theta = math.sqrt(theta_sq)
-            half_sin = math.sin(0.5 * theta)
-            ca = 2.0 * half_sin * half_sin / theta_sq
-            cb = (theta - math.sin(theta)) / (theta_sq * theta)
-            imag = half_sin / theta
-            real = math.cos(0.5 * theta)
-        pt = _cross3(phi[0], phi[1], phi[2], tau[0], tau[1], tau[2])
-        ppt = _cross3(phi[0], phi[1], phi[2], pt[0], pt[1], pt[2])
-        ta = (tau[0] + ca * pt[0] + cb * ppt[0], tau[1] + ca * pt[1] + cb * ppt[1],
-              tau[2] + ca * pt[2] + cb * ppt[2])
-        ax, ay, az, aw = imag * phi[0], imag * phi[1], imag * phi[2], real
-        tx, ty, tz = poses[f, 0], poses[f, 1], poses[f, 2]
-        bx, by, bz, bw = poses[f, 3], poses[f, 4], poses[f, 5], poses[f, 6]
-        # R(qa) tb + ta with R(q) p = p + w uv + qv x uv, uv = 2 qv x p
-        uv = _cross3(ax, ay, az, tx, ty, tz)
-        uv = (2.0 * uv[0], 2.0 * uv[1], 2.0 * uv[2])
-        quv = _cross3(ax, ay, az, uv[0], uv[1], uv[2])
-        poses[f, 0] = tx + aw * uv[0] + quv[0] + ta[0]
-        poses[f, 1] = ty + aw * uv[1] + quv[1] + ta[1]
-        poses[f, 2] = tz + aw * uv[2] + quv[2] + ta[2]
-        # qa * qb, then renormalised
-        cr = _cross3(ax, ay, az, bx, by, bz)
-        qx = aw * bx + bw * ax + cr[0]
-        qy = aw * by + bw * ay + cr[1]
-        qz = aw * bz + bw * az + cr[2]
-        qw = aw * bw - (ax * bx + ay * by + az * bz)
-        norm = math.sqrt(qx * qx + qy * qy + qz * qz + qw * qw)
-        poses[f, 3], poses[f, 4], poses[f, 5], poses[f, 6] = qx / norm, qy / norm, qz / norm, qw / norm
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def _cross3(ax, ay, az, bx, by, bz):  # pragma: no cover - compiled
-    """The cross product (a x b) of two 3-vectors given by their components, as a tuple."""
-    return ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
-
-
-@numba.njit(cache=True, nogil=True)
-def _pair_motions_kernel(poses, pi, pj, rot, trans):  # pragma: no cover - compiled
-    """rot (P, 3, 3), trans (P, 3) of ``G_ij = T_j T_i^-1`` for world-to-camera poses (N, 7)."""
-    ri = np.empty((3, 3), dtype=rot.dtype)
-    rj = np.empty((3, 3), dtype=rot.dtype)
-    for p in range(pi.shape[0]):
-        _quat_matrix(poses[pi[p], 3:], ri)
-        _quat_matrix(poses[pj[p], 3:], rj)
-        ti, tj = poses[pi[p], :3], poses[pj[p], :3]
-        for a in range(3):
-            for b in range(3):
-                rot[p, a, b] = rj[a, 0] * ri[b, 0] + rj[a, 1] * ri[b, 1] + rj[a, 2] * ri[b, 2]
-        for a in range(3):
-            trans[p, a] = tj[a] - (rot[p, a, 0] * ti[0] + rot[p, a, 1] * ti[1] + rot[p, a, 2] * ti[2])
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def _quat_matrix(q, r):  # pragma: no cover - compiled
-    """Rotation matrix r (3, 3) of the unit quaternion q (x, y, z, w), as
-    :func:`eventvo.geometry.lie.quat_to_matrix`."""
-    x, y, z, w = q[0], q[1], q[2], q[3]
-    r[0, 0], r[0, 1], r[0, 2] = 1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)
-    r[1, 0], r[1, 1], r[1, 2] = 2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)
-    r[2, 0], r[2, 1], r[2, 2] = 2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)
 
 
 @numba.njit(cache=True, nogil=True)

@@ -10,6 +10,7 @@ from hypothesis import strategies as st
 
 from eventvo.events.container import EventArray
 from eventvo.events.voxel import (
+    nonzero_counts,
     normalize_rescale,
     normalize_std,
     normalize_voxels,
@@ -187,6 +188,21 @@ def test_std_normalisation():
     nz = grids != 0
     assert pooled[nz].std(correction=0) == pytest.approx(1.0, abs=1e-4)
     assert not torch.allclose(pooled, out)
+
+
+def test_std_normalisation_kernels_match_the_torch_path():
+    """CPU float32 without gradient takes the numba kernels; a gradient or float16 takes torch."""
+    rng = np.random.default_rng(6)
+    grids = torch.stack([voxel_grid(*_random_events(rng, 2000, 30, 40, floats=True), 30, 40) for _ in range(4)])
+    grids[3] = 0.0
+    fast = normalize_std(grids.view(2, 2, *grids.shape[1:]), dims=3)
+    slow = normalize_std(grids.view(2, 2, *grids.shape[1:]).clone().requires_grad_(), dims=3)
+    assert torch.equal(fast, slow.detach())
+    assert torch.equal(normalize_std(grids, dims=4), normalize_std(grids.clone().requires_grad_(), dims=4).detach())
+    counts = nonzero_counts(grids.view(2, 2, *grids.shape[1:]))
+    assert counts.dtype == torch.int64 and counts.shape == (2, 2)
+    assert counts.flatten().tolist() == [int(torch.count_nonzero(g)) for g in grids]
+    assert counts[1, 1] == 0 and int(nonzero_counts(grids.half(), dims=4)) == int(torch.count_nonzero(grids))
 
 
 def test_std_normalisation_degenerate_groups_stay_finite():

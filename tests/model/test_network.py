@@ -6,7 +6,7 @@ import torch.nn.functional as F
 
 from eventvo import ConfigError, InputError
 from eventvo.model import DEVONet, ModelConfig, SamplingConfig
-from eventvo.model.encoders import Encoder, feature_size
+from eventvo.model.encoders import Encoder, InstanceNorm, feature_size
 
 KEYS_FILE = Path(__file__).resolve().parents[2] / ".." / "shared" / "reference" / "devo_checkpoint_keys.txt"
 
@@ -68,10 +68,27 @@ def test_encoder_matches_description(norm):
 
 def test_norms_have_no_parameters():
     net = DEVONet(small())
-    norms = [m for m in net.patchify.fnet.modules() if isinstance(m, torch.nn.InstanceNorm2d)]
+    norms = [m for m in net.patchify.fnet.modules() if isinstance(m, InstanceNorm)]
     assert len(norms) == 1 + 2 * 4 + 1  # stem, two per block, the stride-2 shortcut
-    assert all(not m.affine and not m.track_running_stats for m in norms)
-    assert not any(isinstance(m, torch.nn.InstanceNorm2d) for m in net.patchify.inet.modules())
+    assert all(not list(m.parameters()) and not list(m.buffers()) for m in norms)
+    assert not any(isinstance(m, InstanceNorm) for m in net.patchify.inet.modules())
+
+
+@pytest.mark.parametrize("shape", [(1, 8, 90, 120), (2, 16, 45, 60), (1, 3, 5, 7)])
+def test_instance_norm_kernel_matches_torch(shape):
+    """Channels-last float32 without gradient takes the numba kernel; anything else torch's."""
+    g = torch.Generator().manual_seed(0)
+    # a mean far from zero against the spread: the two-pass variance keeps its digits
+    x = (torch.randn(shape, generator=g) * torch.rand(shape[1], 1, 1, generator=g) + 30.0 * torch.randn(shape[1], 1, 1, generator=g))
+    x = x.contiguous(memory_format=torch.channels_last)
+    norm = InstanceNorm()
+    fast = norm(x)
+    assert fast.is_contiguous(memory_format=torch.channels_last)
+    torch.testing.assert_close(fast, torch.nn.functional.instance_norm(x.contiguous(), eps=1e-5), rtol=1e-4, atol=1e-4)
+    torch.testing.assert_close(norm(x.contiguous()), fast, rtol=1e-4, atol=1e-4)  # the torch path
+    x[0, 0, 1, 2] = float("nan")
+    out = norm(x)
+    assert out[0, 0].isnan().all() and torch.isfinite(out[:, 1:]).all()
 
 
 @pytest.mark.parametrize("preset", ["devo", "compact"])

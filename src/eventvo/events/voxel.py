@@ -28,6 +28,7 @@ from llvmlite import ir
 from numba.core import cgutils, types
 from numba.extending import intrinsic
 
+from ..kernels import numba_applies
 from .container import EventArray
 
 
@@ -320,6 +321,40 @@ def _flat(voxels: torch.Tensor, dims: int) -> torch.Tensor:
     return voxels.flatten(voxels.dim() - dims)
 
 
+@numba.njit(nogil=True, cache=True)
+def _nonzero_counts(flat, out):
+    """out[g] = number of non-zero values in row g of flat (G, L) float32."""
+    for g in range(flat.shape[0]):
+        row = flat[g]
+        count = 0
+        for i in range(row.shape[0]):
+            count += 1 if row[i] != 0.0 else 0  # vectorises, unlike a sum of booleans
+        out[g] = count
+
+
+@numba.njit(nogil=True, cache=True)
+def _standardise(flat, mean, std, out):
+    """out = (flat != 0) * (flat - mean) / std per row, in float32 with torch's operation order
+    (so the values are bit-identical to the torch expression of :func:`normalize_std`)."""
+    one, zero = np.float32(1.0), np.float32(0.0)
+    for g in range(flat.shape[0]):
+        m, s = mean[g], std[g]
+        for i in range(flat.shape[1]):
+            v = flat[g, i]
+            out[g, i] = ((one if v != 0.0 else zero) * (v - m)) / s
+
+
+def nonzero_counts(voxels: torch.Tensor, dims: int = 3) -> torch.Tensor:
+    """Non-zero voxels (...,) int64 per group of the ``dims`` trailing dimensions of (..., bins, H, W)."""
+    flat = _flat(voxels, dims)
+    if not numba_applies(flat):
+        return (flat != 0.0).sum(dim=-1)
+    rows = np.ascontiguousarray(flat.detach().reshape(-1, flat.shape[-1]).numpy())
+    out = np.empty(rows.shape[0], np.int64)
+    _nonzero_counts(rows, out)
+    return torch.from_numpy(out).view(flat.shape[:-1])
+
+
 def normalize_std(voxels: torch.Tensor, dims: int = 3) -> torch.Tensor:
     """Standardise over the non-zero voxels only; zeros stay zero (DEVO's ``std``, its inference default).
 
@@ -335,13 +370,18 @@ def normalize_std(voxels: torch.Tensor, dims: int = 3) -> torch.Tensor:
         would give NaN for the latter).
     """
     flat = _flat(voxels, dims)
-    nonzero = flat != 0.0
-    count = nonzero.sum(dim=-1)
-    mean = torch.sum(flat, dim=-1, dtype=torch.float32) / count.clamp(min=1)
-    var = torch.sum(flat**2, dim=-1, dtype=torch.float32) / count.clamp(min=1) - mean**2
+    count = nonzero_counts(voxels, dims).clamp(min=1)
+    mean = torch.sum(flat, dim=-1, dtype=torch.float32) / count
+    var = torch.sum(flat**2, dim=-1, dtype=torch.float32) / count - mean**2
     # inf, not 1, for degenerate groups: (v - mean) / inf is exactly 0 and never NaN.
     std = torch.where(var > 0, torch.sqrt(var.clamp(min=0)), torch.full_like(var, float("inf")))
-    mask = nonzero.type_as(flat)
+    if numba_applies(flat, mean, std):
+        # the comparisons and masks of the torch expression took most of the time on a CPU
+        rows = np.ascontiguousarray(flat.detach().reshape(-1, flat.shape[-1]).numpy())
+        out = np.empty_like(rows)
+        _standardise(rows, mean.reshape(-1).numpy(), std.reshape(-1).numpy(), out)
+        return torch.from_numpy(out).view(voxels.shape)
+    mask = (flat != 0.0).type_as(flat)
     out = mask * (flat - mean[..., None]) / std[..., None]
     return out.view(voxels.shape)
 

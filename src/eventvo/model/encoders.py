@@ -7,13 +7,83 @@ stage halves the resolution again) and a 1x1 output convolution.
 
 from __future__ import annotations
 
+import numba
+import numpy as np
+import torch
+import torch.nn.functional as F
 from torch import Tensor, nn
 
+from ..kernels import numba_applies
 
-def _norm(kind: str, channels: int) -> nn.Module:
-    # InstanceNorm2d's defaults (no affine, no running statistics) add no checkpoint entries.
+#: Epsilon of the instance norms (``nn.InstanceNorm2d``'s default, as in the official network).
+NORM_EPS = 1e-5
+
+
+class InstanceNorm(nn.Module):
+    """``nn.InstanceNorm2d`` without affine parameters or running statistics, on (B, C, H, W).
+
+    No parameters and no buffers, so no checkpoint entries (the official network's
+    ``InstanceNorm2d`` has none either). Channels-last CPU float32 input without gradient, what
+    the encoders see in tracking, is normalised by a numba kernel (a fifth of the time of torch's,
+    whose reductions over a few channels were a sixth of the encoders' time); anything else by
+    ``F.instance_norm``. The two agree up to float32 rounding.
+    """
+
+    def forward(self, x: Tensor) -> Tensor:
+        if numba_applies(x) and x.ndim == 4 and x.is_contiguous(memory_format=torch.channels_last):
+            out = torch.empty_like(x)  # channels-last too
+            _instance_norm_nhwc(x.permute(0, 2, 3, 1).numpy(), NORM_EPS, out.permute(0, 2, 3, 1).numpy())
+            return out
+        return F.instance_norm(x, eps=NORM_EPS)
+
+
+# Each image row of a channels-last map is one contiguous run of w * c values, so the sums run over
+# rows into a (w * c) accumulator (vectorised whatever c is) and are folded into channels once.
+@numba.njit(nogil=True, cache=True, fastmath={"nsz", "arcp", "contract", "reassoc"})
+def _instance_norm_nhwc(x, eps, out):  # pragma: no cover - compiled
+    """out[b, :, :, k] = (x - mean) / sqrt(var + eps) per image b and channel k, biased variance
+    (two passes: mean, then squared deviations); x, out (B, H, W, C) float32 contiguous."""
+    b, h, w, c = x.shape
+    wc = w * c
+    n = h * w
+    acc = np.empty(wc, np.float32)
+    mean_t = np.empty(wc, np.float32)
+    inv_t = np.empty(wc, np.float32)
+    total = np.empty(c, np.float64)
+    for i in range(b):
+        rows = x[i].reshape(h, wc)
+        acc[:] = 0.0
+        for y in range(h):
+            r = rows[y]
+            for j in range(wc):
+                acc[j] += r[j]
+        total[:] = 0.0
+        for j in range(wc):
+            total[j % c] += acc[j]
+        for j in range(wc):
+            mean_t[j] = total[j % c] / n
+        acc[:] = 0.0
+        for y in range(h):
+            r = rows[y]
+            for j in range(wc):
+                d = r[j] - mean_t[j]
+                acc[j] += d * d
+        total[:] = 0.0
+        for j in range(wc):
+            total[j % c] += acc[j]
+        for j in range(wc):
+            inv_t[j] = 1.0 / np.sqrt(total[j % c] / n + eps)
+        orows = out[i].reshape(h, wc)
+        for y in range(h):
+            r = rows[y]
+            o = orows[y]
+            for j in range(wc):
+                o[j] = (r[j] - mean_t[j]) * inv_t[j]
+
+
+def _norm(kind: str) -> nn.Module:
     if kind == "instance":
-        return nn.InstanceNorm2d(channels)
+        return InstanceNorm()
     if kind == "none":
         return nn.Identity()
     raise ValueError(f"unknown norm {kind!r}; expected 'instance' or 'none'")
@@ -30,13 +100,13 @@ class ResidualBlock(nn.Module):
         super().__init__()
         self.conv1 = nn.Conv2d(in_dim, out_dim, kernel_size=3, padding=1, stride=stride)
         self.conv2 = nn.Conv2d(out_dim, out_dim, kernel_size=3, padding=1)
-        self.norm1 = _norm(norm, out_dim)
-        self.norm2 = _norm(norm, out_dim)
+        self.norm1 = _norm(norm)
+        self.norm2 = _norm(norm)
         self.relu = nn.ReLU(inplace=True)
         self.downsample = (
             None
             if stride == 1 and in_dim == out_dim
-            else nn.Sequential(nn.Conv2d(in_dim, out_dim, kernel_size=1, stride=stride), _norm(norm, out_dim))
+            else nn.Sequential(nn.Conv2d(in_dim, out_dim, kernel_size=1, stride=stride), _norm(norm))
         )
 
     def forward(self, x: Tensor) -> Tensor:
@@ -63,7 +133,7 @@ class Encoder(nn.Module):
     def __init__(self, bins: int, dim: int, output_dim: int, norm: str):
         super().__init__()
         self.conv1 = nn.Conv2d(bins, dim, kernel_size=7, stride=2, padding=3)
-        self.norm1 = _norm(norm, dim)
+        self.norm1 = _norm(norm)
         self.relu1 = nn.ReLU(inplace=True)
         self.layer1 = nn.Sequential(ResidualBlock(dim, dim, norm), ResidualBlock(dim, dim, norm))
         self.layer2 = nn.Sequential(ResidualBlock(dim, 2 * dim, norm, stride=2), ResidualBlock(2 * dim, 2 * dim, norm))
@@ -82,4 +152,4 @@ def feature_size(height: int, width: int) -> tuple[int, int]:
     return -(-height // 4), -(-width // 4)
 
 
-__all__ = ["Encoder", "ResidualBlock", "feature_size"]
+__all__ = ["Encoder", "InstanceNorm", "NORM_EPS", "ResidualBlock", "feature_size"]

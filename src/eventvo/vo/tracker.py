@@ -37,7 +37,7 @@ from ..errors import InputError, TrackingError
 from ..events.calibration import Calibration
 from ..events.container import EventArray
 from ..events.undistort import Undistorter, new_pinhole, pinhole_voxel_grid
-from ..events.voxel import normalize_voxels
+from ..events.voxel import nonzero_counts, normalize_voxels
 from ..geometry.lie import se3_identity, se3_inverse
 from ..model.encoders import feature_size
 from ..model.network import DEVONet
@@ -296,7 +296,7 @@ class Tracker:
             self.stats.invalid += 1
             self._report(grid, t_us, "invalid", "voxel grid has non-finite values: skipped")
             return "invalid"
-        nonzero = int(torch.count_nonzero(voxel)) / voxel.numel()
+        nonzero = int(nonzero_counts(voxel)) / voxel.numel()
         if nonzero < (cfg.min_nonzero if graph.n == 0 else cfg.empty_nonzero):
             self.stats.skipped += 1
             if graph.n:
