@@ -101,6 +101,12 @@ def bundle_adjust(
         lmbda = torch.broadcast_to(lmbda, (patches.shape[0], patches.shape[1]))[:, graph.kx]
     opts = _Options(t0, 0 if structure_only else t1 - t0, bounds, pose_damping, pose_lm,
                     max_residual, margin, min_disp, max_disp)
+    tensors = (poses, patches, intrinsics, target, weight) + ((lmbda,) if isinstance(lmbda, Tensor) else ())
+    if numba_applies(*tensors, dtypes=(torch.float32, torch.float64)):
+        index = _NumbaIndex.build(graph, opts)
+        for _ in range(iterations):
+            poses, patches = _step_numba(poses, patches, intrinsics, target, weight, lmbda, index, opts)
+        return poses, patches
     for _ in range(iterations):
         poses, patches = _step(poses, patches, intrinsics, target, weight, lmbda, graph, opts)
     return poses, patches
@@ -123,6 +129,30 @@ class _Graph(NamedTuple):
         kx, ku = torch.unique(kk, sorted=True, return_inverse=True)
         pairs, pu = torch.unique(ii * n_frames + jj, sorted=True, return_inverse=True)
         return _Graph(ii, jj, kk, kx, ku, pairs // n_frames, pairs % n_frames, pu)
+
+
+class _NumbaIndex(NamedTuple):
+    """The graph's indices as the numba kernels take them (int64 numpy), built once per call."""
+
+    ii: np.ndarray
+    jj: np.ndarray
+    kk: np.ndarray
+    ku: np.ndarray
+    pu: np.ndarray
+    kx: np.ndarray
+    pi: np.ndarray
+    pj: np.ndarray
+    il: np.ndarray  # window index of ii (n: fixed), and of jj, pi, pj below
+    jl: np.ndarray
+    pil: np.ndarray
+    pjl: np.ndarray
+
+    @staticmethod
+    def build(graph: _Graph, opts: _Options) -> _NumbaIndex:
+        a = [index_array(t) for t in (graph.ii, graph.jj, graph.kk, graph.ku, graph.pu, graph.kx, graph.pi, graph.pj)]
+        t0, n = opts.t0, opts.n
+        window = [np.where((f >= t0) & (f < t0 + n), f - t0, n) for f in (a[0], a[1], a[6], a[7])]
+        return _NumbaIndex(*a, *window)
 
 
 class _Options(NamedTuple):
@@ -260,9 +290,6 @@ def _step(
     lmbda: float | Tensor, graph: _Graph, opts: _Options,
 ) -> tuple[Tensor, Tensor]:
     """One Gauss-Newton iteration: linearise, solve, retract."""
-    tensors = (poses, patches, intrinsics, target, weight) + ((lmbda,) if isinstance(lmbda, Tensor) else ())
-    if numba_applies(*tensors, dtypes=(torch.float32, torch.float64)):
-        return _step_numba(poses, patches, intrinsics, target, weight, lmbda, graph, opts)
     system = _linearise(poses, patches, intrinsics, target, weight, graph, opts)
     dx, dz, ok = _solve(system, lmbda, opts)
     rows = patches[:, graph.kx]  # (B, m, 3, P, P)
@@ -328,12 +355,12 @@ def _linearise(
 
 def _step_numba(
     poses: Tensor, patches: Tensor, intrinsics: Tensor, target: Tensor, weight: Tensor,
-    lmbda: float | Tensor, graph: _Graph, opts: _Options,
+    lmbda: float | Tensor, index: _NumbaIndex, opts: _Options,
 ) -> tuple[Tensor, Tensor]:
     """:func:`_step` by numba kernels (CPU, no gradient): the same iteration without a torch op
     between the edges and the new estimate, whose per-op overhead dominated at the tracker's
     sizes (a few poses, a few hundred patches)."""
-    bmat, emat, v, c_blk, u = _normal_equations_numba(poses, patches, intrinsics, target, weight, graph, opts)
+    bmat, emat, v, c_blk, u = _normal_equations_numba(poses, patches, intrinsics, target, weight, index, opts)
     b, m, n = poses.shape[0], c_blk.shape[1], opts.n
     dtype = c_blk.dtype
     lam = np.broadcast_to(np.asarray(lmbda.numpy() if isinstance(lmbda, Tensor) else lmbda, dtype), (b, m))
@@ -341,7 +368,7 @@ def _step_numba(
     dz = np.zeros((b, m), dtype)
     new_poses = poses.numpy().copy()
     new_patches = patches.numpy().copy()
-    kx = index_array(graph.kx)
+    kx = index.kx
     small = small_angle_sq(poses.dtype)
     for e in range(b):
         if not _solve_kernel(bmat[e], emat[e], v[e], c_blk[e], u[e], np.ascontiguousarray(lam[e]),
@@ -356,7 +383,7 @@ def _step_numba(
 
 def _normal_equations_numba(
     poses: Tensor, patches: Tensor, intrinsics: Tensor, target: Tensor, weight: Tensor,
-    graph: _Graph, opts: _Options,
+    index: _NumbaIndex, opts: _Options,
 ) -> tuple[np.ndarray, ...]:
     """The normal equations of :func:`_linearise` by numba kernels: the frame pairs' motions, one
     pass over the edges (projection, mask, Jacobians and every sum), then the pose block from the
@@ -368,10 +395,8 @@ def _normal_equations_numba(
         ``C`` (b, m) and ``u`` (b, m).
     """
     c = patches.shape[-1] // 2
-    n, m, b, pairs = opts.n, graph.kx.shape[0], poses.shape[0], graph.pi.shape[0]
-    edges = [index_array(t) for t in (graph.ii, graph.jj, graph.kk, graph.ku, graph.pu)]
-    pi, pj = index_array(graph.pi), index_array(graph.pj)
-    il, jl, pil, pjl = (index_array(_window_index(t, opts.t0, n)) for t in (graph.ii, graph.jj, graph.pi, graph.pj))
+    n, m, b, pairs = opts.n, index.kx.shape[0], poses.shape[0], index.pi.shape[0]
+    edges = (index.ii, index.jj, index.kk, index.ku, index.pu)
     pose_a = np.ascontiguousarray(poses.numpy())
     centres = np.ascontiguousarray(patches[:, :, :, c, c].numpy())  # (B, M, 3)
     intr = np.ascontiguousarray(intrinsics.numpy())
@@ -387,12 +412,12 @@ def _normal_equations_numba(
     bmat = np.zeros((b, 6 * n, 6 * n), dtype)
     height, width = opts.bounds
     for e in range(b):
-        pair_motions(pose_a[e], pi, pj, rot[e], trans[e])
-        _linearise_kernel(centres[e], intr[e], tgt[e], wgt[e], *edges, il, jl, rot[e], trans[e], n,
+        pair_motions(pose_a[e], index.pi, index.pj, rot[e], trans[e])
+        _linearise_kernel(centres[e], intr[e], tgt[e], wgt[e], *edges, index.il, index.jl, rot[e], trans[e], n,
                           float(height), float(width), float(opts.margin), float(opts.max_residual),
                           hjj[e], emat[e], v[e], c_blk[e], u[e])
         if n:
-            _pose_block_kernel(hjj[e], rot[e], trans[e], pil, pjl, n, bmat[e])
+            _pose_block_kernel(hjj[e], rot[e], trans[e], index.pil, index.pjl, n, bmat[e])
     return bmat, emat, v, c_blk, u
 
 

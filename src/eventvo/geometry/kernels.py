@@ -139,18 +139,10 @@ def se3_log_relative(a, b, small_angle_sq, out):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, nogil=True)
-def reproject(poses, patches, intrinsics, ii, jj, kk, translation_only, min_depth, proj_min_depth, coords,
-              valid):  # pragma: no cover - compiled
-    """:func:`eventvo.geometry.projective.transform` without Jacobians for one batch element.
-
-    poses (N, 7), patches (M, 3, P, P), intrinsics (N, 4), ii, jj, kk (E,) int64; writes coords
-    (E, P, P, 2) and valid (E, P, P) bool. ``translation_only`` replaces the relative rotation by
-    the identity; ``min_depth`` and ``proj_min_depth`` are the module's thresholds
-    (``MIN_DEPTH``, ``PROJ_MIN_DEPTH``), passed in because that module dispatches here.
-    """
+def _pair_table(poses, translation_only):  # pragma: no cover - compiled
+    """rot (N * N, 3, 3), trans (N * N, 3) of G_ij for every pair, at j * N + i (the identity
+    rotation with ``translation_only``): every patch of a frame meets the same few frames."""
     n = poses.shape[0]
-    size = patches.shape[-1]
-    # G_ij per frame pair, computed once: every patch of a frame meets the same few frames
     pi = np.empty(n * n, dtype=np.int64)
     pj = np.empty(n * n, dtype=np.int64)
     for j in range(n):
@@ -165,23 +157,71 @@ def reproject(poses, patches, intrinsics, ii, jj, kk, translation_only, min_dept
             for a in range(3):
                 for b in range(3):
                     rot[p, a, b] = 1.0 if a == b else 0.0
+    return rot, trans
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def _project(r, t, xn, yn, d, fx, fy, cx, cy, proj_min_depth):  # pragma: no cover - compiled
+    """Pixel (u, v) and relative depth z of the point (xn, yn, 1, d) moved by (r, t), as
+    :func:`eventvo.geometry.projective.transform` computes them."""
+    x = r[0, 0] * xn + r[0, 1] * yn + r[0, 2] + t[0] * d
+    y = r[1, 0] * xn + r[1, 1] * yn + r[1, 2] + t[1] * d
+    z = r[2, 0] * xn + r[2, 1] * yn + r[2, 2] + t[2] * d
+    inv_z = 1.0 / max(z, proj_min_depth)
+    return fx * x * inv_z + cx, fy * y * inv_z + cy, z
+
+
+@numba.njit(cache=True, nogil=True)
+def reproject(poses, patches, intrinsics, ii, jj, kk, translation_only, min_depth, proj_min_depth, coords,
+              valid):  # pragma: no cover - compiled
+    """:func:`eventvo.geometry.projective.transform` without Jacobians for one batch element.
+
+    poses (N, 7), patches (M, 3, P, P), intrinsics (N, 4), ii, jj, kk (E,) int64; writes coords
+    (E, P, P, 2) and valid (E, P, P) bool. ``translation_only`` replaces the relative rotation by
+    the identity; ``min_depth`` and ``proj_min_depth`` are the module's thresholds
+    (``MIN_DEPTH``, ``PROJ_MIN_DEPTH``), passed in because that module dispatches here.
+    """
+    n = poses.shape[0]
+    size = patches.shape[-1]
+    rot, trans = _pair_table(poses, translation_only)
     for e in range(ii.shape[0]):
         i, j, k = ii[e], jj[e], kk[e]
         r, t = rot[j * n + i], trans[j * n + i]
-        fxi, fyi, cxi, cyi = intrinsics[i, 0], intrinsics[i, 1], intrinsics[i, 2], intrinsics[i, 3]
-        fxj, fyj, cxj, cyj = intrinsics[j, 0], intrinsics[j, 1], intrinsics[j, 2], intrinsics[j, 3]
         for a in range(size):
             for b in range(size):
-                xn = (patches[k, 0, a, b] - cxi) / fxi
-                yn = (patches[k, 1, a, b] - cyi) / fyi
-                d = patches[k, 2, a, b]
-                x = r[0, 0] * xn + r[0, 1] * yn + r[0, 2] + t[0] * d
-                y = r[1, 0] * xn + r[1, 1] * yn + r[1, 2] + t[1] * d
-                z = r[2, 0] * xn + r[2, 1] * yn + r[2, 2] + t[2] * d
-                inv_z = 1.0 / max(z, proj_min_depth)
-                coords[e, a, b, 0] = fxj * x * inv_z + cxj
-                coords[e, a, b, 1] = fyj * y * inv_z + cyj
+                xn = (patches[k, 0, a, b] - intrinsics[i, 2]) / intrinsics[i, 0]
+                yn = (patches[k, 1, a, b] - intrinsics[i, 3]) / intrinsics[i, 1]
+                u, v, z = _project(r, t, xn, yn, patches[k, 2, a, b], intrinsics[j, 0], intrinsics[j, 1],
+                                   intrinsics[j, 2], intrinsics[j, 3], proj_min_depth)
+                coords[e, a, b, 0] = u
+                coords[e, a, b, 1] = v
                 valid[e, a, b] = z > min_depth
 
 
-__all__ = ["cross3", "pair_motions", "quat_matrix", "reproject", "se3_log_relative", "se3_retract"]
+@numba.njit(cache=True, nogil=True)
+def flow_magnitude(poses, patches, intrinsics, ii, jj, kk, beta, proj_min_depth, out):  # pragma: no cover - compiled
+    """:func:`eventvo.geometry.projective.flow_mag` for one batch element: out (E,) the mean
+    over each patch's pixels of ``beta * |full flow| + (1 - beta) * |translation-only flow|``."""
+    n = poses.shape[0]
+    size = patches.shape[-1]
+    rot, trans = _pair_table(poses, False)
+    eye = np.eye(3, dtype=poses.dtype)
+    for e in range(ii.shape[0]):
+        i, j, k = ii[e], jj[e], kk[e]
+        r, t = rot[j * n + i], trans[j * n + i]
+        fx, fy, cx, cy = intrinsics[j, 0], intrinsics[j, 1], intrinsics[j, 2], intrinsics[j, 3]
+        acc = 0.0
+        for a in range(size):
+            for b in range(size):
+                x0, y0, d = patches[k, 0, a, b], patches[k, 1, a, b], patches[k, 2, a, b]
+                xn = (x0 - intrinsics[i, 2]) / intrinsics[i, 0]
+                yn = (y0 - intrinsics[i, 3]) / intrinsics[i, 1]
+                u1, v1, _ = _project(r, t, xn, yn, d, fx, fy, cx, cy, proj_min_depth)
+                u2, v2, _ = _project(eye, t, xn, yn, d, fx, fy, cx, cy, proj_min_depth)
+                full = math.sqrt((u1 - x0) ** 2 + (v1 - y0) ** 2)
+                tonly = math.sqrt((u2 - x0) ** 2 + (v2 - y0) ** 2)
+                acc += beta * full + (1.0 - beta) * tonly
+        out[e] = acc / (size * size)
+
+
+__all__ = ["cross3", "flow_magnitude", "pair_motions", "quat_matrix", "reproject", "se3_log_relative", "se3_retract"]

@@ -235,6 +235,14 @@ def flow_mag(
     Returns:
         (B, E) flow magnitudes (px).
     """
+    if numba_applies(poses, patches, intrinsics, dtypes=(torch.float32, torch.float64)):
+        # the keyframe test's measure, once per frame: one kernel call for both reprojections
+        out = np.empty((poses.shape[0], ii.numel()), dtype=poses.numpy().dtype)
+        edges = [index_array(t) for t in (ii, jj, kk)]
+        arrays = [np.ascontiguousarray(t.numpy()) for t in (poses, patches, intrinsics)]
+        for x in range(poses.shape[0]):
+            kernels.flow_magnitude(arrays[0][x], arrays[1][x], arrays[2][x], *edges, float(beta), PROJ_MIN_DEPTH, out[x])
+        return torch.from_numpy(out)
     # the reprojection into the patch's own frame is the patch's own pixels
     coords0 = patches[:, kk, :2].permute(0, 1, 3, 4, 2)
     coords1, _ = transform(poses, patches, intrinsics, ii, jj, kk)

@@ -119,18 +119,22 @@ def correlation(
     if kernel == "numba" and not numba_fits:
         raise ValueError("the numba correlation takes float32 CPU tensors and coordinates without gradient")
     b, e = coords.shape[:2]
-    c, p = gmap.shape[2], gmap.shape[-1]
+    m, c, p = gmap.shape[1], gmap.shape[2], gmap.shape[-1]
     n = pyramid[0].shape[1]
     # Batch entries become edges of their own, in frame b * N + jj.
     frame = (torch.arange(b, device=coords.device)[:, None] * n + jj[None]).reshape(-1)
-    feats = gmap[:, kk].flatten(3).transpose(2, 3).reshape(b * e, p * p, c)
     xy = coords.flatten(3).transpose(2, 3).reshape(b * e, p * p, 2)
     maps = [fm.reshape(-1, fm.shape[-3], fm.shape[-2], c) for fm in pyramid]
     size = len(levels) * (2 * radius + 1) ** 2 * p * p
     if kernel == "numba" or (kernel == "auto" and numba_fits):
-        # The kernels write the level-innermost layout directly (a stack along the last axis
-        # cost a quarter of the correlation's time in the tracker).
-        return _NumbaCorrelation.apply(feats, xy.detach(), frame, radius, tuple(levels), *maps).reshape(b, e, size)
+        # The kernels read each edge's patch through its index (the patches, fewer than the
+        # edges, are laid out pixel-major once) and write the level-innermost layout directly
+        # (a stack along the last axis cost a quarter of the correlation's time in the tracker).
+        patches = gmap.flatten(3).transpose(2, 3).reshape(b * m, p * p, c)
+        index = (torch.arange(b, device=coords.device)[:, None] * m + kk[None]).reshape(-1)
+        return _NumbaCorrelation.apply(patches, index, xy.detach(), frame, radius, tuple(levels),
+                                       *maps).reshape(b, e, size)
+    feats = gmap[:, kk].flatten(3).transpose(2, 3).reshape(b * e, p * p, c)
     out = [_level(feats, fm, xy / lvl, frame, radius, chunk_bytes, spread) for fm, lvl in zip(maps, levels)]
     return torch.stack(out, dim=-1).reshape(b, e, size)
 
@@ -193,44 +197,45 @@ def _level(
 class _NumbaCorrelation(torch.autograd.Function):
     """All levels by :func:`_correlation_kernel`, backward by :func:`_correlation_backward_kernel`.
 
-    Inputs: g (E, P², C) patch pixel features, xy (E, P², 2) level-1 coordinates (no gradient),
-    frame (E,), the radius, the pooling factor of every level, then one (F, h_l, w_l, C) map
-    per level. Output: (E, 2r+1 (o_x), 2r+1 (o_y), P², L).
+    Inputs: g (K, P², C) patch pixel features, index (E,) each edge's patch (into K), xy (E, P², 2)
+    level-1 coordinates (no gradient), frame (E,), the radius, the pooling factor of every
+    level, then one (F, h_l, w_l, C) map per level. Output: (E, 2r+1 (o_x), 2r+1 (o_y), P², L).
     """
 
     @staticmethod
-    def forward(ctx, g: Tensor, xy: Tensor, frame: Tensor, radius: int, levels: tuple[int, ...],
+    def forward(ctx, g: Tensor, index: Tensor, xy: Tensor, frame: Tensor, radius: int, levels: tuple[int, ...],
                 *maps: Tensor) -> Tensor:
-        ga, xya, fr = _numba_arrays(g, xy, frame)
-        e, pp = g.shape[:2]
+        ga, ka, xya, fr = _numba_arrays(g, index, xy, frame)
+        e, pp = xy.shape[:2]
         out = np.empty((e, 2 * radius + 1, 2 * radius + 1, pp, len(levels)), dtype=np.float32)
         if e:
-            for index, (fm, lvl) in enumerate(zip(maps, levels)):
-                _correlation_kernel(ga, _numba_map(fm), xya, np.float32(lvl), fr, radius, out, index)
-        ctx.save_for_backward(g, xy, frame, *maps)  # checked for in-place changes before backward
+            for level, (fm, lvl) in enumerate(zip(maps, levels)):
+                _correlation_kernel(ga, ka, _numba_map(fm), xya, np.float32(lvl), fr, radius, out, level)
+        ctx.save_for_backward(g, index, xy, frame, *maps)  # checked for in-place changes before backward
         ctx.radius, ctx.levels = radius, levels
         return torch.from_numpy(out)
 
     @staticmethod
     def backward(ctx, grad: Tensor) -> tuple[Tensor | None, ...]:
-        g, xy, frame, *maps = ctx.saved_tensors
-        ga, xya, fr = _numba_arrays(g, xy, frame)
+        g, index, xy, frame, *maps = ctx.saved_tensors
+        ga, ka, xya, fr = _numba_arrays(g, index, xy, frame)
         grad_a = np.ascontiguousarray(grad.numpy())
         grad_g = np.zeros_like(ga)
         grad_maps = []
-        for index, (fm, lvl) in enumerate(zip(maps, ctx.levels)):
+        for level, (fm, lvl) in enumerate(zip(maps, ctx.levels)):
             fa = _numba_map(fm)
             grad_fm = np.zeros_like(fa)
-            if len(ga):
-                _correlation_backward_kernel(ga, fa, xya, np.float32(lvl), fr, ctx.radius, grad_a, index,
+            if len(xya):
+                _correlation_backward_kernel(ga, ka, fa, xya, np.float32(lvl), fr, ctx.radius, grad_a, level,
                                              grad_g, grad_fm)
-            grad_maps.append(torch.from_numpy(grad_fm) if ctx.needs_input_grad[5 + index] else None)
-        return (torch.from_numpy(grad_g) if ctx.needs_input_grad[0] else None, None, None, None, None, *grad_maps)
+            grad_maps.append(torch.from_numpy(grad_fm) if ctx.needs_input_grad[6 + level] else None)
+        return (torch.from_numpy(grad_g) if ctx.needs_input_grad[0] else None, None, None, None, None, None,
+                *grad_maps)
 
 
-def _numba_arrays(g: Tensor, xy: Tensor, frame: Tensor) -> tuple[np.ndarray, ...]:
+def _numba_arrays(g: Tensor, index: Tensor, xy: Tensor, frame: Tensor) -> tuple[np.ndarray, ...]:
     """The kernels' contiguous numpy views (copies where needed) of the edges' inputs."""
-    return (np.ascontiguousarray(g.detach().numpy()), np.ascontiguousarray(xy.detach().numpy()),
+    return (np.ascontiguousarray(g.detach().numpy()), index_array(index), np.ascontiguousarray(xy.detach().numpy()),
             index_array(frame))
 
 
@@ -251,19 +256,20 @@ def _window(x, y, radius):  # pragma: no cover - compiled
 # (the whole tracker ran 4x slower). Fast-math without "no NaNs", which would fold the NaN test
 # below away; "reassoc" lets the channel sums vectorise.
 @numba.njit(fastmath={"nsz", "arcp", "contract", "afn", "reassoc"}, cache=True, nogil=True)
-def _correlation_kernel(g, fmap, xy, pool, frame, radius, out, level):  # pragma: no cover - compiled
+def _correlation_kernel(g, index, fmap, xy, pool, frame, radius, out, level):  # pragma: no cover - compiled
     """out[e, o_x, o_y, p, level]: bilinear correlation of pixel p of edge e at offset (o_x, o_y) - r.
 
-    g (E, P², C), fmap (F, h, w, C) pooled ``pool`` x ``pool``, xy (E, P², 2) level-1 coordinates
-    (divided by ``pool`` here), float32; frame (E,) int64; pixels outside the map count as zero,
-    as in :func:`_interpolate`.
+    g (K, P², C) patch features, index (E,) int64 each edge's patch, fmap (F, h, w, C) pooled
+    ``pool`` x ``pool``, xy (E, P², 2) level-1 coordinates (divided by ``pool`` here), float32;
+    frame (E,) int64; pixels outside the map count as zero, as in :func:`_interpolate`.
     """
-    e_count, pp, c = g.shape
+    e_count, pp, c = xy.shape[0], g.shape[1], g.shape[2]
     h, w = fmap.shape[1], fmap.shape[2]
     d = 2 * radius + 2
     dots = np.empty((d, d), dtype=np.float32)
     for e in range(e_count):
         f = frame[e]
+        q = index[e]
         for p in range(pp):
             x = xy[e, p, 0] / pool
             y = xy[e, p, 1] / pool
@@ -281,7 +287,7 @@ def _correlation_kernel(g, fmap, xy, pool, frame, radius, out, level):  # pragma
                     acc = np.float32(0.0)
                     if 0 <= yy < h and 0 <= xx < w:
                         for k in range(c):
-                            acc += g[e, p, k] * fmap[f, yy, xx, k]
+                            acc += g[q, p, k] * fmap[f, yy, xx, k]
                     dots[a, b] = acc
             for ox in range(d - 1):
                 for oy in range(d - 1):
@@ -291,18 +297,19 @@ def _correlation_kernel(g, fmap, xy, pool, frame, radius, out, level):  # pragma
 
 
 @numba.njit(fastmath={"nsz", "arcp", "contract", "afn", "reassoc"}, cache=True, nogil=True)
-def _correlation_backward_kernel(g, fmap, xy, pool, frame, radius, grad, level, grad_g,
+def _correlation_backward_kernel(g, index, fmap, xy, pool, frame, radius, grad, level, grad_g,
                                  grad_fmap):  # pragma: no cover - compiled
-    """Adds to grad_g (E, P², C) and grad_fmap (F, h, w, C) the gradients of :func:`_correlation_kernel`
+    """Adds to grad_g (K, P², C) and grad_fmap (F, h, w, C) the gradients of :func:`_correlation_kernel`
     at ``level`` for the output gradient grad (E, 2r+1, 2r+1, P², L). Pixels with NaN or far-away
     coordinates, whose outputs do not depend on the features, get none.
     """
-    e_count, pp, c = g.shape
+    e_count, pp, c = xy.shape[0], g.shape[1], g.shape[2]
     h, w = fmap.shape[1], fmap.shape[2]
     d = 2 * radius + 2
     gd = np.empty((d, d), dtype=np.float32)
     for e in range(e_count):
         f = frame[e]
+        q = index[e]
         for p in range(pp):
             x = xy[e, p, 0] / pool
             y = xy[e, p, 1] / pool
@@ -327,8 +334,8 @@ def _correlation_backward_kernel(g, fmap, xy, pool, frame, radius, grad, level, 
                         continue
                     s = gd[a, b]
                     for k in range(c):
-                        grad_g[e, p, k] += s * fmap[f, yy, xx, k]
-                        grad_fmap[f, yy, xx, k] += s * g[e, p, k]
+                        grad_g[q, p, k] += s * fmap[f, yy, xx, k]
+                        grad_fmap[f, yy, xx, k] += s * g[q, p, k]
 
 
 def _interpolate(dots: Tensor, corner: Tensor, frac: Tensor, h: int, w: int) -> Tensor:

@@ -45,7 +45,7 @@ from ..trajectory import Trajectory
 from .config import VOConfig
 from .graph import PatchGraph
 from .history import PoseHistory
-from .motion import predict_pose, relative_pose
+from .motion import predict_pose
 from .sources import NetworkSource, UpdateSource
 
 _log = logging.getLogger("eventvo.vo")
@@ -364,16 +364,19 @@ class Tracker:
         poses, patches, intrinsics = g.state()
         coords = g.reproject()
         hidden, delta, weight = self.source.update(g.hidden, coords, g.edges())
-        ok = torch.isfinite(delta).all(dim=-1) & torch.isfinite(weight).all(dim=-1)
-        if hidden.numel():
-            ok &= torch.isfinite(hidden).all(dim=-1)
-        bad = int((~ok).sum())
-        if bad:
-            self.stats.sanitized_edges += bad
-            self._report(grid, t_us, "nan", f"{bad} of {ok.numel()} flow revisions not finite: ignored")
-            delta = torch.where(ok[:, None], delta, torch.zeros_like(delta))
-            weight = torch.where(ok[:, None], weight, torch.zeros_like(weight))
-            hidden = torch.where(ok[:, None], hidden, torch.zeros_like(hidden)) if hidden.numel() else hidden
+        bad = 0
+        # one reduction in the usual case (NaN and inf propagate into the sum), the masks otherwise
+        if not bool(torch.isfinite(delta.sum() + weight.sum() + hidden.sum())):
+            ok = torch.isfinite(delta).all(dim=-1) & torch.isfinite(weight).all(dim=-1)
+            if hidden.numel():
+                ok &= torch.isfinite(hidden).all(dim=-1)
+            bad = int((~ok).sum())
+            if bad:
+                self.stats.sanitized_edges += bad
+                self._report(grid, t_us, "nan", f"{bad} of {ok.numel()} flow revisions not finite: ignored")
+                delta = torch.where(ok[:, None], delta, torch.zeros_like(delta))
+                weight = torch.where(ok[:, None], weight, torch.zeros_like(weight))
+                hidden = torch.where(ok[:, None], hidden, torch.zeros_like(hidden)) if hidden.numel() else hidden
         g.hidden = hidden
         self.stats.updates += 1
         c = g.P // 2
@@ -383,7 +386,7 @@ class Tracker:
             poses, patches, intrinsics, target[None], weight[None], cfg.ba_lambda, g.ii, g.jj, g.kk,
             t0, g.n, self.bounds, iterations=cfg.ba_iterations,
         )
-        problem = "all flow revisions were invalid" if bad == ok.numel() else self._diverged(new_poses, new_patches, t0)
+        problem = "all flow revisions were invalid" if bad == delta.shape[0] else self._diverged(new_poses, new_patches, t0)
         if problem is None:
             g.set_state(new_poses, new_patches)
             self._failures = 0
@@ -404,7 +407,9 @@ class Tracker:
         c = g.P // 2
         disp = patches[0, t0 * g.M : g.n * g.M, 2, c, c]
         depth = 1.0 / float(torch.median(disp).clamp(min=1e-6))
-        steps = relative_pose(poses[0, t0 : g.n], poses[0, t0 - 1 : g.n - 1])[:, :3].norm(dim=-1)
+        # |translation of T_k T_(k-1)^-1| is the distance between the two camera centres
+        centres = se3_inverse(poses[0, t0 - 1 : g.n])[:, :3]
+        steps = (centres[1:] - centres[:-1]).norm(dim=-1)
         largest = float(steps.max())
         if largest > self.config.max_step * depth:
             return f"BA moved a camera by {largest:.3g}, {largest / depth:.1f} times the median scene depth"
