@@ -143,12 +143,8 @@ class Encoder(nn.Module):
                 nn.init.kaiming_normal_(m.weight, mode="fan_out", nonlinearity="relu")
 
     def forward(self, voxel: Tensor) -> Tensor:
-        return self.conv2(self.trunk(self.conv1(voxel)))
-
-    def trunk(self, stem: Tensor) -> Tensor:
-        """Features (B, 2 * dim, ceil(H/4), ceil(W/4)) before the 1x1 output convolution, from
-        the 7x7 convolution's output ``stem`` (B, dim, ceil(H/2), ceil(W/2))."""
-        return self.layer2(self.layer1(self.relu1(self.norm1(stem))))
+        x = self.relu1(self.norm1(self.conv1(voxel)))
+        return self.conv2(self.layer2(self.layer1(x)))
 
 
 def feature_size(height: int, width: int) -> tuple[int, int]:

@@ -19,7 +19,6 @@ from collections.abc import Sequence
 from typing import NamedTuple
 
 import torch
-import torch.nn.functional as F
 from torch import Tensor, nn
 
 from ..errors import ConfigError, InputError
@@ -110,7 +109,8 @@ class Patchifier(nn.Module):
         # oneDNN's convolutions with few channels run 20-30 % faster on channels-last inputs
         # (docs/benchmarks.md, "Session 10"); the values differ only by rounding.
         voxel = voxel.contiguous(memory_format=torch.channels_last)
-        fmap, ctx = self._encode(voxel)
+        fmap = self.fnet(voxel) / FEATURE_SCALE
+        ctx = self.inet(voxel) / FEATURE_SCALE
         smap = self.score_map(voxel)
         if smap is None and method != "random":
             raise ConfigError(f"sampling method {method!r} needs a score map; this network has score_map 'none'")
@@ -126,33 +126,14 @@ class Patchifier(nn.Module):
         r = cfg.patch_size // 2
         cx = (x + 1).clamp(r, w - 1 - r)
         cy = (y + 1).clamp(r, h - 1 - r)
-        # the context encoder's 1x1 output convolution, at the patch centres only
-        head = self.inet.conv2
-        imap = F.linear(_patches_of(ctx, cx, cy, 0).flatten(2), head.weight.flatten(1), head.bias) / FEATURE_SCALE
         return PatchifyOutput(
             fmap=fmap,
             gmap=_patches_of(fmap, cx, cy, r),
-            imap=imap[..., None, None],
+            imap=_patches_of(ctx, cx, cy, 0),
             patches=_patch_grid(cx, cy, r, disps, voxel.dtype),
             scores=scores,
             score_map=smap,
         )
-
-
-    def _encode(self, voxel: Tensor) -> tuple[Tensor, Tensor]:
-        """Matching features (B, matching_dim, h, w) and the context encoder's trunk features
-        (B, 2 * encoder_dim, h, w) of voxel grids (B, bins, H, W).
-
-        Both encoders open with a 7x7 convolution of the same grid: one convolution with both
-        weight sets takes two thirds of the time of two (docs/benchmarks.md, "Session 11").
-        """
-        a, b = self.fnet.conv1, self.inet.conv1
-        stem = F.conv2d(voxel, torch.cat([a.weight, b.weight]), torch.cat([a.bias, b.bias]), stride=a.stride,
-                        padding=a.padding)
-        split = a.out_channels
-        # a channel slice of a channels-last map is strided; the instance norm's kernel wants it dense
-        fstem = stem[:, :split].contiguous(memory_format=torch.channels_last)
-        return self.fnet.conv2(self.fnet.trunk(fstem)) / FEATURE_SCALE, self.inet.trunk(stem[:, split:])
 
 
 def _patches_of(maps: Tensor, cx: Tensor, cy: Tensor, radius: int) -> Tensor:
