@@ -17,7 +17,8 @@ keyframe test removes most frames and the window holds fewer edges than with rea
 the CPU and moved with each call, as ``eventvo run`` does; the clock stops after the device
 has finished each grid; the matmul peak and the resident memory stay the CPU's). Only
 ``Tracker.track`` is timed. Reported: grids/s after the first ``--warmup`` grids, the median time per grid over grids
-100-200 and over the last 100 (cost must not grow with the sequence), edges and frames in the
+100-200 and over the last 100 (cost must not grow with the sequence) with the median edge count of each (the
+window's size, which the keyframe test varies with the motion), edges and frames in the
 window at the end, resident memory after 200 grids and at the end, peak RSS, the network's
 multiply-accumulates per grid and the fraction of this CPU's float32 matmul peak they reach
 (``--peak`` measures the peak alone: a 2048x2048 matmul on the same threads).
@@ -156,7 +157,8 @@ def main() -> None:
           f"median {1000 * np.median(steady):.1f} ms); finish {finish_s:.2f} s; trajectory {len(traj)} poses")
     if len(times) >= 200:
         print(f"median ms/grid: grids 100-200 {1000 * np.median(times[100:200]):.1f}, "
-              f"last 100 {1000 * np.median(times[-100:]):.1f}")
+              f"last 100 {1000 * np.median(times[-100:]):.1f} (median edges {np.median(edges[100:200]):.0f} and "
+              f"{np.median(edges[-100:]):.0f}: the cost follows the window's edges, not the grid count)")
     print(f"edges: mean {mean_edges:.0f}, max {max(edges)}, at the end {edges[-1]}; frames in the window "
           f"{tracker.graph.n} (capacity {config.capacity}); keyframes {s.keyframes} of {s.frames} frames")
     print(f"RSS: after 200 grids {rss_200:.0f} MB, at the end {rss_mb():.0f} MB, "

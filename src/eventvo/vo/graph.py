@@ -141,9 +141,8 @@ class PatchGraph:
 
     def remove_edges(self, mask: Tensor) -> None:
         """Drop the edges where ``mask`` (E,) is True."""
-        keep = torch.nonzero(~mask).squeeze(1)  # once, not once per masked tensor
-        self.ii, self.jj, self.kk = self.ii[keep], self.jj[keep], self.kk[keep]
-        self.hidden = self.hidden.index_select(0, keep)
+        keep = ~mask
+        self.ii, self.jj, self.kk, self.hidden = self.ii[keep], self.jj[keep], self.kk[keep], self.hidden[keep]
 
     def edges_forward(self, lifetime: int) -> tuple[Tensor, Tensor]:
         """(kk, jj): the patches of frames ``n - lifetime .. n - 2`` to the newest frame."""
