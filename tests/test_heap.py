@@ -2,7 +2,10 @@ import ctypes
 import subprocess
 import sys
 
+import numpy as np
 import pytest
+
+from eventvo.heap import RowBuffer
 
 # Touches 128 MB, frees it and prints how much of it the process still holds (MB).
 PROBE = """
@@ -33,3 +36,15 @@ def _held_mb(mode: str) -> float:
 def test_retain_heap_keeps_freed_blocks_for_reuse():
     assert _held_mb("retain") > 100  # kept on the heap for the next large tensor
     assert _held_mb("system") < 20  # glibc's default: unmapped on free
+
+
+def test_row_buffer_grows_and_keeps_its_rows():
+    buf = RowBuffer(3, np.float32)
+    assert len(buf) == 0 and buf.array().shape == (0, 3) and buf.array().dtype == np.float32
+    rng = np.random.default_rng(0)
+    rows = [rng.standard_normal((k, 3)) for k in (1, 255, 7, 600)]  # past two doublings
+    starts = [buf.append(r) for r in rows]
+    assert starts == [0, 1, 256, 263] and len(buf) == 863
+    np.testing.assert_array_equal(buf.array(), np.concatenate(rows).astype(np.float32))
+    assert buf.append(np.arange(3.0)) == 863  # one (width,) row
+    np.testing.assert_array_equal(buf.array()[-1], [0, 1, 2])

@@ -21,7 +21,8 @@ final poses, with D's translation scaled by the change of the neighbours' distan
 neighbours were frames when ``k`` left, so they are resolved before it when the records are
 processed in reverse order of removal.
 
-Storage is O(grids) small arrays; nothing else grows with the sequence length.
+Storage is O(grids): the poses in one growing array (:class:`~eventvo.heap.RowBuffer`), a few
+integers per record; nothing else grows with the sequence length.
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ import numpy as np
 import torch
 
 from ..geometry.lie import se3_inverse
+from ..heap import RowBuffer
 from ..trajectory import Trajectory
 from ..transforms import invert_matrix, matrix_to_pose, pose_to_matrix, slerp
 
@@ -42,14 +44,15 @@ MAX_RESCALE = 4.0
 
 
 class _Removed(NamedTuple):
-    """A removed frame and its neighbours at removal time (world-to-camera (7,) poses; the
-    offsets are computed when the trajectory is resolved, not in the tracking loop)."""
+    """A removed frame and its neighbours' grids, with the rows of their world-to-camera poses at
+    removal time (the offsets are computed when the trajectory is resolved, not in the tracking
+    loop)."""
 
-    pose: np.ndarray
+    pose: int
     left: int
-    left_pose: np.ndarray
+    left_pose: int
     right: int
-    right_pose: np.ndarray
+    right_pose: int
 
 
 class PoseHistory:
@@ -63,7 +66,8 @@ class PoseHistory:
     def __init__(self, neighbours: bool = True) -> None:
         self.neighbours = neighbours
         self.t: list[int] = []
-        self._absolute: dict[int, np.ndarray] = {}
+        self._poses = RowBuffer(7)
+        self._absolute: dict[int, int] = {}  # grid -> row of its pose
         self._removed: dict[int, _Removed] = {}
 
     def __len__(self) -> int:
@@ -86,7 +90,7 @@ class PoseHistory:
 
     def set_absolute(self, grid: int, pose: torch.Tensor | np.ndarray) -> None:
         """Final world-to-camera pose (7,) of a frame."""
-        self._absolute[grid] = _np(pose)
+        self._absolute[grid] = self._poses.append(_np(pose))
 
     def set_removed(self, grid: int, pose: torch.Tensor | np.ndarray, left: int, left_pose: torch.Tensor | np.ndarray,
                     right: int, right_pose: torch.Tensor | np.ndarray) -> None:
@@ -94,7 +98,8 @@ class PoseHistory:
         (world-to-camera (7,) each)."""
         if not left < grid < right:
             raise ValueError(f"neighbours {left}, {right} must bracket grid {grid}")
-        self._removed[grid] = _Removed(_np(pose), left, _np(left_pose), right, _np(right_pose))
+        rows = self._poses.append(np.stack([_np(pose), _np(left_pose), _np(right_pose)]))
+        self._removed[grid] = _Removed(rows, left, rows + 1, right, rows + 2)
 
     def camera_to_world(self, live: dict[int, torch.Tensor | np.ndarray] | None = None) -> np.ndarray | None:
         """(N, 4, 4) camera-to-world transforms of all N grids, or None if no grid has a pose.
@@ -102,7 +107,8 @@ class PoseHistory:
         Args:
             live: current world-to-camera poses (7,) of the frames still in the tracker's window.
         """
-        known = {g: _c2w(p) for g, p in self._absolute.items()}
+        poses = self._poses.array()
+        known = {g: _c2w(poses[r]) for g, r in self._absolute.items()}
         if live:
             known.update({g: _c2w(p) for g, p in live.items()})
         if not known:
@@ -111,11 +117,11 @@ class PoseHistory:
             rec = self._removed[g]
             if rec.left not in known or (self.neighbours and rec.right not in known):
                 continue
-            c, cl = _c2w(rec.pose), _c2w(rec.left_pose)
+            c, cl = _c2w(poses[rec.pose]), _c2w(poses[rec.left_pose])
             if not self.neighbours:
                 known[g] = known[rec.left] @ invert_matrix(cl) @ c
                 continue
-            cr = _c2w(rec.right_pose)
+            cr = _c2w(poses[rec.right_pose])
             alpha = (self.t[g] - self.t[rec.left]) / (self.t[rec.right] - self.t[rec.left])
             delta = invert_matrix(_interpolate(cl, cr, alpha)) @ c
             span = float(np.linalg.norm(cr[:3, 3] - cl[:3, 3]))

@@ -39,6 +39,7 @@ from ..events.container import EventArray
 from ..events.undistort import Undistorter, new_pinhole, pinhole_voxel_grid
 from ..events.voxel import nonzero_counts, normalize_voxels
 from ..geometry.lie import se3_identity, se3_inverse
+from ..heap import RowBuffer
 from ..model.encoders import feature_size
 from ..model.network import DEVONet
 from ..trajectory import Trajectory
@@ -184,7 +185,7 @@ class Tracker:
         self.reports: collections.deque[Report] = collections.deque(maxlen=MAX_REPORTS)
         self._generator = torch.Generator(device=self.device).manual_seed(int(seed))
         self._start_pose = se3_identity(device=self.device)
-        self._points: list[np.ndarray] = []
+        self._points = RowBuffer(3, np.float32)  # the patch centres of the frames that left the window
         self._stream: _EventWindows | None = None
         self._finished = False
         self._reset_graph()
@@ -262,7 +263,7 @@ class Tracker:
         """(K, 3) world coordinates of the keyframes' patch centres (the map), finite only."""
         g = self.graph
         live = [g.frame_points(f).detach().cpu().numpy() for f in range(g.n)]
-        pts = np.concatenate(self._points + live) if (self._points or live) else np.zeros((0, 3))
+        pts = np.concatenate([self._points.array(), *live])
         return pts[np.isfinite(pts).all(axis=1)]
 
     # -- the loop -------------------------------------------------------------------------------
