@@ -203,6 +203,9 @@ def test_std_normalisation_kernels_match_the_torch_path():
     assert counts.dtype == torch.int64 and counts.shape == (2, 2)
     assert counts.flatten().tolist() == [int(torch.count_nonzero(g)) for g in grids]
     assert counts[1, 1] == 0 and int(nonzero_counts(grids.half(), dims=4)) == int(torch.count_nonzero(grids))
+    for shape in ((5, 0, 4), (2, 5, 0, 0), (0, 5, 3, 4)):  # empty groups or no groups
+        assert normalize_std(torch.zeros(shape)).shape == shape
+        assert nonzero_counts(torch.zeros(shape)).shape == shape[:-3]
 
 
 def test_std_normalisation_degenerate_groups_stay_finite():

@@ -347,7 +347,7 @@ def _standardise(flat, mean, std, out):
 def nonzero_counts(voxels: torch.Tensor, dims: int = 3) -> torch.Tensor:
     """Non-zero voxels (...,) int64 per group of the ``dims`` trailing dimensions of (..., bins, H, W)."""
     flat = _flat(voxels, dims)
-    if not numba_applies(flat):
+    if not (numba_applies(flat) and flat.numel()):
         return (flat != 0.0).sum(dim=-1)
     rows = np.ascontiguousarray(flat.detach().reshape(-1, flat.shape[-1]).numpy())
     out = np.empty(rows.shape[0], np.int64)
@@ -375,7 +375,7 @@ def normalize_std(voxels: torch.Tensor, dims: int = 3) -> torch.Tensor:
     var = torch.sum(flat**2, dim=-1, dtype=torch.float32) / count - mean**2
     # inf, not 1, for degenerate groups: (v - mean) / inf is exactly 0 and never NaN.
     std = torch.where(var > 0, torch.sqrt(var.clamp(min=0)), torch.full_like(var, float("inf")))
-    if numba_applies(flat, mean, std):
+    if numba_applies(flat, mean, std) and flat.numel():
         # the comparisons and masks of the torch expression took most of the time on a CPU
         rows = np.ascontiguousarray(flat.detach().reshape(-1, flat.shape[-1]).numpy())
         out = np.empty_like(rows)
