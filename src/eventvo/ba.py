@@ -150,8 +150,7 @@ class _NumbaIndex(NamedTuple):
     @staticmethod
     def build(graph: _Graph, opts: _Options) -> _NumbaIndex:
         a = [index_array(t) for t in (graph.ii, graph.jj, graph.kk, graph.ku, graph.pu, graph.kx, graph.pi, graph.pj)]
-        t0, n = opts.t0, opts.n
-        window = [np.where((f >= t0) & (f < t0 + n), f - t0, n) for f in (a[0], a[1], a[6], a[7])]
+        window = [index_array(_window_index(t, opts.t0, opts.n)) for t in (graph.ii, graph.jj, graph.pi, graph.pj)]
         return _NumbaIndex(*a, *window)
 
 
