@@ -30,7 +30,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from .geometry.kernels import pair_motions, se3_retract
+from .geometry.kernels import move_point, pair_motions, pixel, se3_retract
 from .geometry.lie import se3_adjoint, se3_retr, small_angle_sq
 from .geometry.projective import MIN_DEPTH, PROJ_MIN_DEPTH, relative_poses, transform
 from .kernels import index_array, numba_applies
@@ -581,13 +581,9 @@ def _linearise_kernel(centres, intr, target, weight, ii, jj, kk, ku, pu, il, jl,
         xn = (centres[k, 0] - intr[i, 2]) / intr[i, 0]
         yn = (centres[k, 1] - intr[i, 3]) / intr[i, 1]
         w4 = centres[k, 2]
-        x = r[0, 0] * xn + r[0, 1] * yn + r[0, 2] + t[0] * w4
-        y = r[1, 0] * xn + r[1, 1] * yn + r[1, 2] + t[1] * w4
-        z = r[2, 0] * xn + r[2, 1] * yn + r[2, 2] + t[2] * w4
+        x, y, z = move_point(r, t, xn, yn, w4)
         fx, fy = intr[j, 0], intr[j, 1]
-        inv_z = 1.0 / max(z, PROJ_MIN_DEPTH)
-        px = fx * x * inv_z + intr[j, 2]
-        py = fy * y * inv_z + intr[j, 3]
+        px, py = pixel(x, y, z, fx, fy, intr[j, 2], intr[j, 3], PROJ_MIN_DEPTH)
         r0, r1 = target[e, 0] - px, target[e, 1] - py
         inside = px > -margin and py > -margin and px < width + margin and py < height + margin
         if not (z > MIN_DEPTH and inside and math.sqrt(r0 * r0 + r1 * r1) < max_residual):

@@ -161,14 +161,22 @@ def _pair_table(poses, translation_only):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
-def _project(r, t, xn, yn, d, fx, fy, cx, cy, proj_min_depth):  # pragma: no cover - compiled
-    """Pixel (u, v) and relative depth z of the point (xn, yn, 1, d) moved by (r, t), as
-    :func:`eventvo.geometry.projective.transform` computes them."""
+def move_point(r, t, xn, yn, d):  # pragma: no cover - compiled
+    """(X, Y, Z) of the homogeneous point (xn, yn, 1, d) moved by rotation r (3, 3) and
+    translation t (3,), as :func:`eventvo.geometry.projective.transform` moves patch pixels
+    (Z is the relative depth its thresholds test)."""
     x = r[0, 0] * xn + r[0, 1] * yn + r[0, 2] + t[0] * d
     y = r[1, 0] * xn + r[1, 1] * yn + r[1, 2] + t[1] * d
     z = r[2, 0] * xn + r[2, 1] * yn + r[2, 2] + t[2] * d
+    return x, y, z
+
+
+@numba.njit(cache=True, nogil=True, inline="always")
+def pixel(x, y, z, fx, fy, cx, cy, proj_min_depth):  # pragma: no cover - compiled
+    """Pixel (u, v) of (X, Y, Z), dividing by ``max(Z, proj_min_depth)`` as
+    :func:`eventvo.geometry.projective.proj` does."""
     inv_z = 1.0 / max(z, proj_min_depth)
-    return fx * x * inv_z + cx, fy * y * inv_z + cy, z
+    return fx * x * inv_z + cx, fy * y * inv_z + cy
 
 
 @numba.njit(cache=True, nogil=True)
@@ -191,8 +199,9 @@ def reproject(poses, patches, intrinsics, ii, jj, kk, translation_only, min_dept
             for b in range(size):
                 xn = (patches[k, 0, a, b] - intrinsics[i, 2]) / intrinsics[i, 0]
                 yn = (patches[k, 1, a, b] - intrinsics[i, 3]) / intrinsics[i, 1]
-                u, v, z = _project(r, t, xn, yn, patches[k, 2, a, b], intrinsics[j, 0], intrinsics[j, 1],
-                                   intrinsics[j, 2], intrinsics[j, 3], proj_min_depth)
+                x, y, z = move_point(r, t, xn, yn, patches[k, 2, a, b])
+                u, v = pixel(x, y, z, intrinsics[j, 0], intrinsics[j, 1], intrinsics[j, 2], intrinsics[j, 3],
+                             proj_min_depth)
                 coords[e, a, b, 0] = u
                 coords[e, a, b, 1] = v
                 valid[e, a, b] = z > min_depth
@@ -216,12 +225,15 @@ def flow_magnitude(poses, patches, intrinsics, ii, jj, kk, beta, proj_min_depth,
                 x0, y0, d = patches[k, 0, a, b], patches[k, 1, a, b], patches[k, 2, a, b]
                 xn = (x0 - intrinsics[i, 2]) / intrinsics[i, 0]
                 yn = (y0 - intrinsics[i, 3]) / intrinsics[i, 1]
-                u1, v1, _ = _project(r, t, xn, yn, d, fx, fy, cx, cy, proj_min_depth)
-                u2, v2, _ = _project(eye, t, xn, yn, d, fx, fy, cx, cy, proj_min_depth)
+                x, y, z = move_point(r, t, xn, yn, d)
+                u1, v1 = pixel(x, y, z, fx, fy, cx, cy, proj_min_depth)
+                x, y, z = move_point(eye, t, xn, yn, d)
+                u2, v2 = pixel(x, y, z, fx, fy, cx, cy, proj_min_depth)
                 full = math.sqrt((u1 - x0) ** 2 + (v1 - y0) ** 2)
                 tonly = math.sqrt((u2 - x0) ** 2 + (v2 - y0) ** 2)
                 acc += beta * full + (1.0 - beta) * tonly
         out[e] = acc / (size * size)
 
 
-__all__ = ["cross3", "flow_magnitude", "pair_motions", "quat_matrix", "reproject", "se3_log_relative", "se3_retract"]
+__all__ = ["cross3", "flow_magnitude", "move_point", "pair_motions", "pixel", "quat_matrix", "reproject",
+           "se3_log_relative", "se3_retract"]
