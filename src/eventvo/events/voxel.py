@@ -344,12 +344,17 @@ def _standardise(flat, mean, std, out):
             out[g, i] = ((one if v != 0.0 else zero) * (v - m)) / s
 
 
+def _kernel_rows(flat: torch.Tensor) -> np.ndarray:
+    """(G, L) contiguous numpy rows of a flattened (..., L) CPU tensor, as the kernels take them."""
+    return np.ascontiguousarray(flat.detach().reshape(-1, flat.shape[-1]).numpy())
+
+
 def nonzero_counts(voxels: torch.Tensor, dims: int = 3) -> torch.Tensor:
     """Non-zero voxels (...,) int64 per group of the ``dims`` trailing dimensions of (..., bins, H, W)."""
     flat = _flat(voxels, dims)
     if not (numba_applies(flat) and flat.numel()):
         return (flat != 0.0).sum(dim=-1)
-    rows = np.ascontiguousarray(flat.detach().reshape(-1, flat.shape[-1]).numpy())
+    rows = _kernel_rows(flat)
     out = np.empty(rows.shape[0], np.int64)
     _nonzero_counts(rows, out)
     return torch.from_numpy(out).view(flat.shape[:-1])
@@ -377,7 +382,7 @@ def normalize_std(voxels: torch.Tensor, dims: int = 3) -> torch.Tensor:
     std = torch.where(var > 0, torch.sqrt(var.clamp(min=0)), torch.full_like(var, float("inf")))
     if numba_applies(flat, mean, std) and flat.numel():
         # the comparisons and masks of the torch expression took most of the time on a CPU
-        rows = np.ascontiguousarray(flat.detach().reshape(-1, flat.shape[-1]).numpy())
+        rows = _kernel_rows(flat)
         out = np.empty_like(rows)
         _standardise(rows, mean.reshape(-1).numpy(), std.reshape(-1).numpy(), out)
         return torch.from_numpy(out).view(voxels.shape)

@@ -20,6 +20,8 @@ ratio is what the network was trained with, and unlike a metric depth it does no
 
 from __future__ import annotations
 
+from collections.abc import Iterator
+
 import numpy as np
 import torch
 from torch import Tensor
@@ -209,12 +211,19 @@ def _transform_numba(poses: Tensor, patches: Tensor, intrinsics: Tensor, ii: Ten
     b, e, p = poses.shape[0], ii.numel(), patches.shape[-1]
     coords = np.empty((b, e, p, p, 2), dtype=poses.numpy().dtype)
     valid = np.empty((b, e, p, p), dtype=np.bool_)
-    edges = [index_array(t) for t in (ii, jj, kk)]
-    arrays = [np.ascontiguousarray(t.numpy()) for t in (poses, patches, intrinsics)]
-    for x in range(b):
-        kernels.reproject(arrays[0][x], arrays[1][x], arrays[2][x], *edges, translation_only, MIN_DEPTH,
-                          PROJ_MIN_DEPTH, coords[x], valid[x])
+    for x, (state, edges) in enumerate(_kernel_inputs(poses, patches, intrinsics, ii, jj, kk)):
+        kernels.reproject(*state, *edges, translation_only, MIN_DEPTH, PROJ_MIN_DEPTH, coords[x], valid[x])
     return torch.from_numpy(coords), torch.from_numpy(valid)
+
+
+def _kernel_inputs(poses: Tensor, patches: Tensor, intrinsics: Tensor, ii: Tensor, jj: Tensor,
+                   kk: Tensor) -> Iterator[tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]]]:
+    """Per batch element, the (poses, patches, intrinsics) numpy arrays and the (ii, jj, kk) int64
+    arrays that :mod:`eventvo.geometry.kernels` takes."""
+    edges = tuple(index_array(t) for t in (ii, jj, kk))
+    arrays = [np.ascontiguousarray(t.numpy()) for t in (poses, patches, intrinsics)]
+    for x in range(poses.shape[0]):
+        yield tuple(a[x] for a in arrays), edges
 
 
 def flow_mag(
@@ -238,10 +247,8 @@ def flow_mag(
     if numba_applies(poses, patches, intrinsics, dtypes=(torch.float32, torch.float64)):
         # the keyframe test's measure, once per frame: one kernel call for both reprojections
         out = np.empty((poses.shape[0], ii.numel()), dtype=poses.numpy().dtype)
-        edges = [index_array(t) for t in (ii, jj, kk)]
-        arrays = [np.ascontiguousarray(t.numpy()) for t in (poses, patches, intrinsics)]
-        for x in range(poses.shape[0]):
-            kernels.flow_magnitude(arrays[0][x], arrays[1][x], arrays[2][x], *edges, float(beta), PROJ_MIN_DEPTH, out[x])
+        for x, (state, edges) in enumerate(_kernel_inputs(poses, patches, intrinsics, ii, jj, kk)):
+            kernels.flow_magnitude(*state, *edges, float(beta), PROJ_MIN_DEPTH, out[x])
         return torch.from_numpy(out)
     # the reprojection into the patch's own frame is the patch's own pixels
     coords0 = patches[:, kk, :2].permute(0, 1, 3, 4, 2)

@@ -58,6 +58,10 @@ class GatedResidual(nn.Module):
         return x + self.gate(x) * self.res(x)
 
 
+#: group_index uses a table of the keys when they are below this many times the edge count.
+DENSE_KEYS = 16
+
+
 def group_index(*keys: Tensor, kernel: str = "auto") -> tuple[Tensor, int]:
     """Dense group id (E,) of every edge for the groups of equal key tuples, and the group count.
 
@@ -79,10 +83,6 @@ def group_index(*keys: Tensor, kernel: str = "auto") -> tuple[Tensor, int]:
         return torch.from_numpy(inverse), groups
     uniq, inverse = torch.unique(key, return_inverse=True)
     return inverse, uniq.numel()
-
-
-#: group_index uses a table of the keys when they are below this many times the edge count.
-DENSE_KEYS = 16
 
 
 @numba.njit(cache=True, nogil=True)
