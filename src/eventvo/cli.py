@@ -45,7 +45,7 @@ def _add_common_input(p: argparse.ArgumentParser) -> None:
     p.add_argument("--resolution", type=_resolution, help="sensor size WxH when the input does not store it")
     p.add_argument("--columns", help="column order of a bare text file, e.g. txyp (default) or xytp")
     p.add_argument("--time-unit", choices=("s", "ms", "us", "ns"), help="timestamp unit of a bare text file")
-    p.add_argument("--format", dest="input_format", help="input format, overriding detection (ecd, txt, h5, npy, npz, rosbag1, rosbag2, aedat4, raw, dat)")
+    p.add_argument("--format", dest="input_format", help="input format, overriding detection (ecd, txt, h5, npy, npz, rosbag1, rosbag2, aedat2, aedat3, aedat4, raw, dat)")
 
 
 def _resolution(text: str) -> tuple[int, int]:

@@ -1,7 +1,7 @@
 """Format detection and the single entry point :func:`open_recording`.
 
 Detection order: a folder is a ROS2 bag (``metadata.yaml``) or an Event Camera Dataset folder
-(``events.txt``); a file is recognised by its magic bytes (HDF5, ROS1 bag, AEDAT 4, NumPy, zip,
+(``events.txt``); a file is recognised by its magic bytes (HDF5, ROS1 bag, AEDAT 2.0 / 3.1 / 4, NumPy, zip,
 SQLite / MCAP of a ROS2 bag, Prophesee ``%`` header), else by its suffix. A file whose suffix
 promises a binary format but whose signature does not match is reported as corrupt.
 """
@@ -21,6 +21,8 @@ _MAGIC = {
     b"\x89HDF\r\n\x1a\n": "h5",
     b"#ROSBAG V2.0": "rosbag1",
     b"#!AER-DAT4.0": "aedat4",
+    b"#!AER-DAT2.0": "aedat2",
+    b"#!AER-DAT3.": "aedat3",
     b"\x93NUMPY": "npy",
     b"PK\x03\x04": "npz",
     b"SQLite format 3\x00": "rosbag2",
@@ -40,6 +42,7 @@ _SUFFIX = {
     ".db3": ("rosbag2", "an SQLite signature"),
     ".mcap": ("rosbag2", "an MCAP signature"),
     ".aedat4": ("aedat4", "#!AER-DAT4.0"),
+    ".aedat": ("aedat2", "an #!AER-DAT2.0 or #!AER-DAT3.1 header"),
     ".raw": ("raw", "a '% ' Prophesee header"),
     ".dat": ("dat", "a '% ' Prophesee header"),
 }
@@ -55,6 +58,8 @@ _READERS: dict[str, tuple[str, str, tuple[str, ...]]] = {
     "rosbag1": ("rosbag", "read_bag", ("topic",)),
     "rosbag2": ("rosbag", "read_bag", ("topic",)),
     "aedat4": ("aedat", "read_aedat4", ("topic",)),
+    "aedat2": ("aedat_legacy", "read_aedat2", ()),
+    "aedat3": ("aedat_legacy", "read_aedat3", ()),
     "raw": ("prophesee", "read_raw", ()),
     "dat": ("prophesee", "read_dat", ()),
 }
@@ -80,6 +85,9 @@ def _magic(path: Path) -> str | None:
         return "h5"
     if head.startswith(b"%"):
         return "prophesee"
+    if head.startswith(b"#!AER-DAT"):
+        version = head[9:13].decode("latin-1", "replace").strip()
+        raise InputError(path, f"AEDAT {version} is not supported (AEDAT 2.0, 3.1 and 4.0 are)")
     return None
 
 
