@@ -81,3 +81,23 @@ def test_fit_none_is_identity_and_unknown_mode_rejected():
     assert al.s == 1.0 and np.allclose(al.R, np.eye(3)) and np.allclose(al.t, 0)
     with pytest.raises(ValueError, match="unknown alignment"):
         Alignment.fit(p, p, "sim2")
+
+
+def test_orientation_alignment_recovers_a_constant_rotation():
+    from eventvo.eval import orientation_alignment
+
+    rng = np.random.default_rng(8)
+    r0 = random_rotation(rng)
+    r_gt = np.stack([random_rotation(rng) for _ in range(10)])
+    np.testing.assert_allclose(orientation_alignment(r0.T @ r_gt, r_gt), r0, atol=1e-12)
+
+
+def test_alignment_fit_accepts_collinear_positions():
+    rng = np.random.default_rng(9)
+    line = np.outer(np.arange(10.0), [1.0, 2.0, 3.0])
+    r = random_rotation(rng)
+    al = Alignment.fit(line, 2.0 * line @ r.T + 1.0, "sim3")
+    assert al.collinear
+    np.testing.assert_allclose(al.apply_positions(line), 2.0 * line @ r.T + 1.0, atol=1e-9)
+    with pytest.raises(DegenerateAlignmentError, match="coincident"):
+        Alignment.fit(np.zeros((5, 3)), np.ones((5, 3)), "sim3")

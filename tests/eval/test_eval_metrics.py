@@ -225,3 +225,59 @@ def test_eval_config_loads_from_yaml(tmp_path):
     path.write_text("align: sim2\n")
     with pytest.raises(ConfigError, match="align"):
         load_yaml(EvalConfig, path)
+
+
+def slider(n=60, seed=0):
+    """Ground truth of a linear slider: positions on one line, a fixed orientation."""
+    rng = np.random.default_rng(seed)
+    u = quat_to_matrix(quat_normalize(rng.normal(size=4)))[:, 0]
+    pos = np.outer(np.linspace(0.0, 0.4, n), u) + [0.1, 0.2, 0.3]
+    q = np.tile(quat_normalize(rng.normal(size=4)), (n, 1))
+    return Trajectory.from_arrays(1_000_000 + np.arange(n) * 20_000, np.c_[pos, q])
+
+
+@pytest.mark.parametrize("align", ["sim3", "se3"])
+def test_slider_ground_truth_gives_a_finite_ate_and_says_the_rotation_is_undetermined(align):
+    gt = slider()
+    est = noisy_estimate(gt, seed=3, scale=1.0 if align == "se3" else 0.5)
+    m = evaluate(est, gt, EvalConfig(align=align, min_coverage=0.0)).metrics
+    assert m.rotation_undetermined and m.rot_rmse_deg is None and not m.failed
+    # Independent closed form for a ground truth on a line with unit direction u: the optimal
+    # rotation maps the estimate direction v ∝ sum_i a_i xs_i onto u (a_i = u·xd_i), then
+    # s = sum a_i (v·xs_i) / sum |xs_i|^2 and the residual is |s xs_i|^2 - 2 s a_i (v·xs_i) + a_i^2.
+    xs = est.positions - est.positions.mean(0)
+    xd = gt.positions - gt.positions.mean(0)
+    u = xd[-1] - xd[0]
+    u /= np.linalg.norm(u)
+    a = xd @ u
+    v = (a[:, None] * xs).sum(0)
+    v /= np.linalg.norm(v)
+    b = xs @ v
+    s = (a * b).sum() / (xs**2).sum() if align == "sim3" else 1.0
+    ate = np.sqrt(np.mean(s**2 * (xs**2).sum(1) - 2 * s * a * b + a**2))
+    assert m.ate_rmse_m == pytest.approx(ate, rel=1e-6)
+    assert m.rot_rmse_orient_deg < 2.0  # the estimate's orientations carry 0.01 quaternion noise
+    text = format_metrics(m)
+    assert "undetermined" in text and "R_rmse orient" in text
+
+
+def test_perfect_slider_estimate():
+    gt = slider()
+    est = Trajectory.from_arrays(gt.t, np.c_[0.3 * gt.positions, gt.quaternions])
+    m = evaluate(est, gt).metrics
+    assert m.ate_rmse_m < 1e-9 and m.rot_rmse_orient_deg < 1e-6 and m.rotation_undetermined
+
+
+def test_orientation_aligned_rotation_error_on_a_rotation_dominant_path():
+    """A path of a few mm: the positions' alignment picks a wrong rotation, but the orientations are
+    one constant rotation away from the truth, which the orientation alignment recovers."""
+    rng = np.random.default_rng(5)
+    n = 80
+    gt = random_walk(n, seed=4)
+    gt = Trajectory.from_arrays(gt.t, np.c_[gt.positions * 0.02, gt.quaternions])
+    r0 = quat_to_matrix(quat_normalize(rng.normal(size=4)))
+    q_est = matrix_to_quat(r0 @ quat_to_matrix(gt.quaternions))
+    pos_est = gt.positions + rng.normal(size=(n, 3)) * 0.01  # position noise as large as the path
+    m = evaluate(Trajectory.from_arrays(gt.t, np.c_[pos_est, q_est]), gt, EvalConfig(min_coverage=0.0)).metrics
+    assert m.rot_rmse_orient_deg == pytest.approx(0.0, abs=1e-6)
+    assert m.rot_rmse_deg > 5.0 and not m.rotation_undetermined

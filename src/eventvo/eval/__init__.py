@@ -4,7 +4,7 @@ the paper's published figures and the benchmark datasets' native layouts.
 evo (GPL) is used only in the tests, as an independent reference for these metrics.
 """
 
-from .align import ALIGN_MODES, Alignment, DegenerateAlignmentError, umeyama
+from .align import ALIGN_MODES, Alignment, DegenerateAlignmentError, orientation_alignment, umeyama
 from .metrics import (
     Association,
     EvalConfig,
@@ -30,5 +30,6 @@ __all__ = [
     "coverage",
     "evaluate",
     "format_metrics",
+    "orientation_alignment",
     "umeyama",
 ]

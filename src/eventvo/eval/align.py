@@ -18,7 +18,42 @@ ALIGN_MODES = ("sim3", "se3", "none")
 
 
 class DegenerateAlignmentError(ValueError):
-    """The positions do not determine a rotation (fewer than 3 points, or all on one line)."""
+    """The positions do not determine an alignment (fewer than 3 points, coincident, or, for
+    :func:`umeyama`, all on one line)."""
+
+
+def _umeyama(src: np.ndarray, dst: np.ndarray, with_scale: bool) -> tuple[np.ndarray, np.ndarray, float, bool]:
+    """(R, t, s, collinear) of :func:`umeyama`; collinear points give one of the optimal rotations.
+
+    With the positions on one line (rank-1 covariance) every rotation that maps the estimate's line
+    onto the ground truth's is optimal, and all of them give the same aligned positions: the SVD's
+    choice is kept and ``collinear`` is True. Only coincident points (or N < 3) raise.
+    """
+    src = np.asarray(src, np.float64)
+    dst = np.asarray(dst, np.float64)
+    if src.shape != dst.shape or src.ndim != 2 or src.shape[1] != 3:
+        raise ValueError(f"expected two (N, 3) arrays, got {src.shape} and {dst.shape}")
+    n = len(src)
+    if n < 3:
+        raise DegenerateAlignmentError(f"need at least 3 matched positions to align, got {n}")
+    mu_s, mu_d = src.mean(0), dst.mean(0)
+    xs, xd = src - mu_s, dst - mu_d
+    cov = xd.T @ xs / n
+    u, d, vt = np.linalg.svd(cov)
+    if not d[0] > 0:
+        raise DegenerateAlignmentError("matched positions are coincident (no motion); nothing to align")
+    collinear = bool(d[1] <= 1e-12 * d[0])
+    sign = np.eye(3)
+    if np.linalg.det(u) * np.linalg.det(vt) < 0:
+        sign[2, 2] = -1.0
+    r = u @ sign @ vt
+    if with_scale:
+        var_s = float((xs**2).sum() / n)
+        s = float(np.trace(np.diag(d) @ sign) / var_s)
+    else:
+        s = 1.0
+    t = mu_d - s * r @ mu_s
+    return r, t, s, collinear
 
 
 def umeyama(src: np.ndarray, dst: np.ndarray, with_scale: bool = True) -> tuple[np.ndarray, np.ndarray, float]:
@@ -34,33 +69,29 @@ def umeyama(src: np.ndarray, dst: np.ndarray, with_scale: bool = True) -> tuple[
 
     Raises:
         DegenerateAlignmentError: N < 3, or the points span less than a plane (the rotation about
-            their line is then undetermined).
+            their line is then undetermined; :meth:`Alignment.fit` accepts that case).
     """
-    src = np.asarray(src, np.float64)
-    dst = np.asarray(dst, np.float64)
-    if src.shape != dst.shape or src.ndim != 2 or src.shape[1] != 3:
-        raise ValueError(f"expected two (N, 3) arrays, got {src.shape} and {dst.shape}")
-    n = len(src)
-    if n < 3:
-        raise DegenerateAlignmentError(f"need at least 3 matched positions to align, got {n}")
-    mu_s, mu_d = src.mean(0), dst.mean(0)
-    xs, xd = src - mu_s, dst - mu_d
-    cov = xd.T @ xs / n
-    u, d, vt = np.linalg.svd(cov)
-    # Rank < 2 (collinear or coincident points): the rotation about the line is free.
-    if d[0] <= 0 or d[1] <= 1e-12 * d[0]:
-        raise DegenerateAlignmentError("matched positions are collinear or coincident; the rotation is undetermined")
+    r, t, s, collinear = _umeyama(src, dst, with_scale)
+    if collinear:
+        raise DegenerateAlignmentError("matched positions are collinear; the rotation about their line is undetermined")
+    return r, t, s
+
+
+def orientation_alignment(r_est: np.ndarray, r_gt: np.ndarray) -> np.ndarray:
+    """(3, 3) constant rotation ``R0`` minimising ``sum_i |R_gt,i - R0 R_est,i|_F^2``.
+
+    Args:
+        r_est, r_gt: (N, 3, 3) camera-to-world rotations of matched poses.
+
+    The minimiser is the rotation nearest (SVD projection onto SO(3)) to ``sum_i R_gt,i R_est,i^T``;
+    it aligns the orientations alone, so their error does not depend on the positions' alignment.
+    """
+    m = np.einsum("nij,nkj->ik", np.asarray(r_gt, np.float64), np.asarray(r_est, np.float64))
+    u, _, vt = np.linalg.svd(m)
     sign = np.eye(3)
     if np.linalg.det(u) * np.linalg.det(vt) < 0:
         sign[2, 2] = -1.0
-    r = u @ sign @ vt
-    if with_scale:
-        var_s = float((xs**2).sum() / n)
-        s = float(np.trace(np.diag(d) @ sign) / var_s)
-    else:
-        s = 1.0
-    t = mu_d - s * r @ mu_s
-    return r, t, s
+    return u @ sign @ vt
 
 
 @dataclass(frozen=True)
@@ -72,12 +103,15 @@ class Alignment:
         R: (3, 3) rotation.
         t: (3,) translation, ground-truth units.
         s: scale (1 unless ``mode == "sim3"``).
+        collinear: the positions lie on one line, so ``R`` is one of the rotations that differ by a
+            turn about it (the aligned positions are the same for all; the orientations are not).
     """
 
     mode: str
     R: np.ndarray
     t: np.ndarray
     s: float
+    collinear: bool = False
 
     @classmethod
     def identity(cls) -> "Alignment":
@@ -90,8 +124,8 @@ class Alignment:
             raise ValueError(f"unknown alignment {mode!r}; use one of {', '.join(ALIGN_MODES)}")
         if mode == "none":
             return cls.identity()
-        r, t, s = umeyama(est_positions, gt_positions, with_scale=mode == "sim3")
-        return cls(mode, r, t, s)
+        r, t, s, collinear = _umeyama(est_positions, gt_positions, with_scale=mode == "sim3")
+        return cls(mode, r, t, s, collinear)
 
     def matrix(self) -> np.ndarray:
         """(4, 4) similarity matrix ``[[s R, t], [0, 1]]``."""

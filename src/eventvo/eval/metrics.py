@@ -8,7 +8,14 @@ Definitions (see docs/design.md, "Evaluation"):
   span or inside a ground-truth drop-out are not matched: nothing is ever extrapolated, and no
   nearest-stamp window is used.
 * **ATE** RMSE of ``|s R p_est + t - p_gt|`` after the alignment fitted on all matched poses.
-* **R_rmse** RMSE of the angle of ``R_gt^T (R_align R_est)``, degrees.
+* **R_rmse** RMSE of the angle of ``R_gt^T (R_align R_est)``, degrees, with the rotation of the
+  positions' alignment. When the matched positions lie on one line (a slider) that rotation is
+  free about the line: the ATE is still defined (every choice gives the same aligned positions)
+  but this R_rmse is not, and is left out.
+* **R_rmse (orientations aligned)** the same with ``R_align`` replaced by the one constant
+  rotation fitted to the orientations alone (:func:`orientation_alignment`). On paths of a few cm
+  (rotation-dominant recordings) the positions' rotation is poorly determined; this figure says
+  how well the orientations were tracked.
 * **MPE** mean position error / ground-truth path length (over the matched poses) * 100, %/m.
 * **RPE** for pose pairs (i, j) chosen on the ground truth, either ``j = i + k`` matched frames or
   the first j whose ground-truth path length from i is closest to ``d`` metres (within
@@ -30,7 +37,7 @@ import numpy as np
 
 from ..trajectory import Trajectory
 from ..transforms import quat_to_matrix
-from .align import ALIGN_MODES, Alignment, DegenerateAlignmentError
+from .align import ALIGN_MODES, Alignment, DegenerateAlignmentError, orientation_alignment
 
 
 @dataclass(frozen=True)
@@ -261,7 +268,8 @@ class Metrics:
         n_est, n_gt, n_matched: poses in the estimate, in the ground truth, and matched.
         align: alignment mode; scale: its scale (None when no alignment could be fitted).
         ate_rmse_m, ate_mean_m, ate_median_m, ate_max_m: position error statistics, m.
-        rot_rmse_deg: rotation RMSE after the same alignment, degrees.
+        rot_rmse_deg: rotation RMSE after the same alignment, degrees (None when the positions are
+            collinear: the alignment's rotation about their line is undetermined).
         mpe_pct_per_m: mean position error / ground-truth path length * 100.
         gt_path_length_m: ground-truth path length over the matched poses, m.
         coverage: tracked fraction of the verifiable ground-truth time, [0, 1].
@@ -271,6 +279,10 @@ class Metrics:
         identity_ate_m: ATE RMSE of the trivial estimate that never moves (the identity pose for
             every grid) at the matched times, m: the RMS distance of the matched ground-truth
             positions to their centroid, which is where any alignment puts a constant position.
+        rot_rmse_orient_deg: rotation RMSE after one constant rotation fitted to the orientations
+            alone, degrees.
+        rotation_undetermined: the matched positions are collinear, so the rotation of the
+            positions' alignment is free about their line (the ATE is still defined).
     """
 
     n_est: int
@@ -291,6 +303,8 @@ class Metrics:
     failed: bool = False
     failure_reasons: tuple[str, ...] = ()
     identity_ate_m: float | None = None
+    rot_rmse_orient_deg: float | None = None
+    rotation_undetermined: bool = False
 
     def _path_pct(self, value_m: float | None) -> float | None:
         if value_m is None or not self.gt_path_length_m > 0:
@@ -378,8 +392,9 @@ def evaluate(est: Trajectory, gt: Trajectory, config: EvalConfig | None = None, 
     if n == 0:
         reasons.append("no estimated pose matches the ground truth")
         return Evaluation(_with_verdict(empty, cfg, reasons), assoc, alignment, Trajectory(assoc.t, aligned_poses), err)
-    r_err = quat_to_matrix(assoc.gt_poses[:, 3:]).swapaxes(1, 2) @ quat_to_matrix(aligned_poses[:, 3:])
-    rot = np.degrees(rotation_angle(r_err))
+    r_gt, r_est = quat_to_matrix(assoc.gt_poses[:, 3:]), quat_to_matrix(assoc.est_poses[:, 3:])
+    rot = np.degrees(rotation_angle(r_gt.swapaxes(1, 2) @ quat_to_matrix(aligned_poses[:, 3:])))
+    rot_orient = np.degrees(rotation_angle(r_gt.swapaxes(1, 2) @ orientation_alignment(r_est, r_gt) @ r_est))
     rpe: dict[str, RPEStats] = {}
     for k in cfg.rpe_deltas_frames:
         i, j = pairs_by_frames(n, int(k))
@@ -399,13 +414,15 @@ def evaluate(est: Trajectory, gt: Trajectory, config: EvalConfig | None = None, 
         ate_mean_m=float(err.mean()),
         ate_median_m=float(np.median(err)),
         ate_max_m=float(err.max()),
-        rot_rmse_deg=_rms(rot),
+        rot_rmse_deg=None if alignment.collinear else _rms(rot),
         mpe_pct_per_m=float(err.mean() / path * 100) if path > 0 else None,
         gt_path_length_m=path,
         coverage=cov,
         rpe=rpe,
         lost=lost,
         identity_ate_m=identity,
+        rot_rmse_orient_deg=_rms(rot_orient),
+        rotation_undetermined=alignment.collinear,
     )
     return Evaluation(_with_verdict(metrics, cfg, reasons), assoc, alignment, Trajectory(assoc.t, aligned_poses), err)
 
@@ -436,11 +453,16 @@ def format_metrics(m: Metrics) -> str:
     rows = [
         ("matched", f"{m.n_matched} of {m.n_est} estimated poses ({m.n_gt} ground-truth poses)"),
         ("coverage", f"{m.coverage:.1%} of the ground-truth time"),
-        ("alignment", m.align + ("" if m.scale is None or m.align != "sim3" else f", scale {m.scale:.6g}")),
+        ("alignment", m.align + ("" if m.scale is None or m.align != "sim3" else f", scale {m.scale:.6g}")
+         + (": positions collinear, its rotation about their line is undetermined" if m.rotation_undetermined
+            else "")),
         ("ATE", f"{cm(m.ate_rmse_m)} RMSE" + (
             "" if m.ate_rmse_m is None
             else f" (mean {cm(m.ate_mean_m)}, median {cm(m.ate_median_m)}, max {cm(m.ate_max_m)})")),
-        ("R_rmse", "n/a" if m.rot_rmse_deg is None else f"{m.rot_rmse_deg:.3f} deg"),
+        ("R_rmse", ("n/a (rotation undetermined)" if m.rotation_undetermined else "n/a") if m.rot_rmse_deg is None
+         else f"{m.rot_rmse_deg:.3f} deg (after the positions' {m.align} alignment)"),
+        ("R_rmse orient", "n/a" if m.rot_rmse_orient_deg is None
+         else f"{m.rot_rmse_orient_deg:.3f} deg (after one rotation fitted to the orientations)"),
         ("MPE", "n/a" if m.mpe_pct_per_m is None else f"{m.mpe_pct_per_m:.3f} %/m "
          f"(ground-truth path {m.gt_path_length_m:.2f} m)"),
     ]

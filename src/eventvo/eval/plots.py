@@ -164,6 +164,7 @@ def _summary_line(m: Metrics) -> str:
         return f"evaluation failed: {'; '.join(m.failure_reasons)}"
     verdict = "FAILED" if m.failed else "ok"
     return (
-        f"ATE {m.ate_rmse_m * 100:.2f} cm, R_rmse {m.rot_rmse_deg:.2f} deg, "
-        f"coverage {m.coverage:.0%}, {m.n_matched} poses ({m.align}) - {verdict}"
+        f"ATE {m.ate_rmse_m * 100:.2f} cm, "
+        + ("" if m.rot_rmse_deg is None else f"R_rmse {m.rot_rmse_deg:.2f} deg, ")
+        + f"coverage {m.coverage:.0%}, {m.n_matched} poses ({m.align}) - {verdict}"
     )
