@@ -65,3 +65,63 @@ def test_show_writes_png_and_rejects_empty_window(tmp_path, capsys):
     assert main(["show", str(f), "--out", str(bad), "--t0", "100"]) == 2
     assert "no events" in capsys.readouterr().err
     assert not bad.exists()
+
+
+def test_show_scale_ignores_hot_pixels_and_missing_folder_is_a_user_error(tmp_path, capsys):
+    import numpy as np
+
+    from eventvo.cli import colour_limit
+
+    frame = np.zeros((48, 64))
+    rng = np.random.default_rng(0)
+    frame[rng.integers(0, 48, 800), rng.integers(0, 64, 800)] = rng.choice([-1.0, 1.0], 800)
+    frame[:2, :3] = 55.0  # six hot pixels
+    assert colour_limit(frame) == 1.0
+    assert colour_limit(np.zeros(5)) == 1.0
+    f = tmp_path / "seq.h5"
+    _write_small_h5(f)
+    assert main(["show", str(f), "--out", str(tmp_path / "missing" / "x.png")]) == 2
+    err = capsys.readouterr().err
+    assert "does not exist" in err and "internal" not in err
+
+
+def test_info_gives_units_and_warns_when_ground_truth_barely_overlaps(tmp_path, capsys):
+    import numpy as np
+
+    from eventvo import EventArray, Trajectory
+    from eventvo.events.formats import write_h5
+
+    rng = np.random.default_rng(0)
+    n = 5000
+    ev = EventArray.from_arrays(rng.integers(0, 64, n), rng.integers(0, 48, n), np.sort(rng.integers(0, 1_000_000, n)),
+                                rng.integers(0, 2, n), 48, 64)
+    gt = Trajectory.from_arrays(np.arange(900_000, 1_100_000, 10_000), np.c_[np.zeros((20, 6)), np.ones(20)])
+    f = tmp_path / "seq.h5"
+    write_h5(f, ev, groundtruth=gt)
+    assert main(["info", str(f)]) == 0
+    out = capsys.readouterr().out
+    assert "path 0.00 m" in out and "covers 10% of the events" in out
+
+
+def test_simulate_both_prints_both_outputs(tmp_path, capsys):
+    out = tmp_path / "sim"
+    assert main(["simulate", str(out), "--format", "both", "--duration", "0.05", "--resolution", "32x24"]) == 0
+    lines = capsys.readouterr().out.split()
+    assert len(lines) == 2 and lines[0].endswith(".h5") and lines[1] == lines[0][:-3]
+    assert all(__import__("pathlib").Path(p).exists() for p in lines)
+
+
+def test_cold_numba_cache_is_announced_once(tmp_path, monkeypatch, capsys):
+    import eventvo.cli as cli
+
+    (tmp_path / "kern_mod.py").write_text(
+        "import numba\n\n@numba.njit(cache=True)\ndef twice(x):\n    return 2 * x\n")
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.setattr(cli, "_NOTED", [])
+    import kern_mod
+
+    assert cli.note_kernel_compilation(["kern_mod"]) == 1
+    assert "compiling 1 numba kernels" in capsys.readouterr().err
+    assert kern_mod.twice(3) == 6  # compiles and writes the cache
+    assert cli.note_kernel_compilation(["kern_mod"]) == 0
+    assert capsys.readouterr().err == ""

@@ -4,6 +4,10 @@ Each subcommand is a pair: ``_add_<name>(subparsers)`` declares its options and
 ``_cmd_<name>(args) -> int`` runs it. Every error that a user can cause is an
 :class:`~eventvo.errors.EventvoError`, printed here as one line with exit status 2; anything else
 is a bug, printed as one line too (set ``EVENTVO_DEBUG=1`` for the traceback).
+
+Exit statuses: 0 done; 2 bad input or option (nothing written); 3 the command ran and wrote its
+outputs but the result failed (``run``/``demo``: tracking never initialised or the evaluation
+failed; ``eval``: the failure rule applies); 1 an internal error; 130 interrupted.
 """
 
 from __future__ import annotations
@@ -17,8 +21,45 @@ from . import __version__
 from .errors import EventvoError
 from .heap import retain_heap
 
+EXIT_OK = 0
 EXIT_USER_ERROR = 2
+EXIT_TRACKING_FAILED = 3
 EXIT_INTERNAL_ERROR = 1
+
+#: Modules whose numba kernels tracking compiles on first use (``cache=True`` keeps them afterwards).
+_KERNEL_MODULES = (
+    "eventvo.ba", "eventvo.geometry.kernels", "eventvo.events.voxel", "eventvo.events.undistort",
+    "eventvo.events.filters", "eventvo.model.correlation", "eventvo.model.encoders", "eventvo.model.update",
+)  # fmt: skip
+
+
+def note_kernel_compilation(modules: Sequence[str] = _KERNEL_MODULES) -> int:
+    """Say on stderr, once per process, that numba is about to compile kernels; return how many.
+
+    A kernel needs compiling when its on-disk cache index (numba's own locator: ``__pycache__``
+    next to the module, or ``NUMBA_CACHE_DIR``) is missing or stale: the first run after an
+    install or an update. Reading the index is cheap (no compilation, no signature matching).
+    """
+    import importlib
+
+    import numba
+
+    cold = 0
+    for name in modules:
+        for obj in vars(importlib.import_module(name)).values():
+            if isinstance(obj, numba.core.registry.CPUDispatcher):
+                try:
+                    cold += not obj._cache._cache_file._load_index()
+                except (AttributeError, OSError):  # another numba layout: say nothing rather than guess
+                    pass
+    if cold and not _NOTED:
+        _NOTED.append(True)
+        print(f"eventvo: compiling {cold} numba kernels for this machine (first run after an install or update, "
+              "about 20 s; cached afterwards)", file=sys.stderr, flush=True)
+    return cold
+
+
+_NOTED: list[bool] = []
 
 
 _COMMANDS: list[tuple[str, str, Callable[[argparse.ArgumentParser], None], Callable[[argparse.Namespace], int]]] = []
@@ -103,9 +144,14 @@ def _cmd_info(args: argparse.Namespace) -> int:
         rows.append(("calibration", f"fx={c.fx:g} fy={c.fy:g} cx={c.cx:g} cy={c.cy:g}{dist}"))
     g = rec.groundtruth
     rows.append(
-        ("ground truth", f"{len(g)} poses, {g.t[0] / 1e6:.3f} .. {g.t[-1] / 1e6:.3f} s, path {g.path_length():.2f}"
+        ("ground truth", f"{len(g)} poses, {g.t[0] / 1e6:.3f} .. {g.t[-1] / 1e6:.3f} s, path {g.path_length():.2f} m"
          if g is not None else "none")
     )
+    if g is not None and ev.duration_us > 0:
+        overlap = max(0, min(ev.t_end, int(g.t[-1])) - max(ev.t_start, int(g.t[0]))) / ev.duration_us
+        if overlap < 0.9:
+            rows.append(("warning", f"the ground truth covers {overlap:.0%} of the events' time span: only that "
+                                    "part of a run can be evaluated"))
     it = rec.image_timestamps
     if it is not None and len(it) > 1:
         rows.append(("image stamps", f"{len(it)} ({1e6 / np.mean(np.diff(it)):.1f} Hz)"))
@@ -116,6 +162,20 @@ def _cmd_info(args: argparse.Namespace) -> int:
     for k, v in rows:
         print(f"{k:<{width}}  {v}")
     return 0
+
+
+def colour_limit(values, quantile: float = 0.99, floor: float = 1.0) -> float:
+    """Symmetric colour-scale limit of an event image: the ``quantile`` of ``|values|`` over the
+    non-zero pixels, at least ``floor``.
+
+    A few hot pixels (dozens of events each against a median of one) would set a max-based scale
+    and leave the picture blank; a quantile over active pixels ignores them (they saturate).
+    """
+    import numpy as np
+
+    a = np.abs(np.asarray(values, np.float64))
+    a = a[a > 0]
+    return max(float(np.quantile(a, quantile)) if len(a) else 0.0, floor)
 
 
 def _add_show(p: argparse.ArgumentParser) -> None:
@@ -137,8 +197,9 @@ def _cmd_show(args: argparse.Namespace) -> int:
     from .events.voxel import voxel_grid
     from .fileio import atomic_path
 
-    if args.window_ms <= 0:
+    if not args.window_ms > 0:
         raise ConfigError(f"--window-ms must be positive, got {args.window_ms}")
+    _check_out_folder(args.out)
     rec = _open_input(args)
     ev = rec.events
     t0 = ev.t_start if args.t0 is None else int(round(args.t0 * 1e6))
@@ -148,21 +209,28 @@ def _cmd_show(args: argparse.Namespace) -> int:
     frame = np.zeros((ev.height, ev.width), np.float32)
     np.add.at(frame, (win.y.astype(np.intp), win.x.astype(np.intp)), win.p)
     vox = voxel_grid(win.x, win.y, win.t, win.p, ev.height, ev.width, bins=5).numpy()
-    fig, axes = plt.subplots(1, 6, figsize=(18, 3.2))
-    lim = max(float(np.abs(frame).max()), 1.0)
-    axes[0].imshow(frame, cmap="bwr", vmin=-lim, vmax=lim)
+    fig, axes = plt.subplots(1, 6, figsize=(18, 3.6))
+    lim = colour_limit(frame)
+    im = axes[0].imshow(frame, cmap="bwr", vmin=-lim, vmax=lim)
     axes[0].set_title(f"events ({len(win):,}, {args.window_ms:g} ms)")
-    vlim = max(float(np.abs(vox).max()), 1e-6)
+    fig.colorbar(im, ax=axes[0], orientation="horizontal", fraction=0.05, pad=0.04,
+                 label=f"ON - OFF events per pixel (red ON, blue OFF; clipped at ±{lim:g})")
+    vlim = colour_limit(vox, floor=1e-6)
     for b in range(5):
-        axes[b + 1].imshow(vox[b], cmap="bwr", vmin=-vlim, vmax=vlim)
+        im = axes[b + 1].imshow(vox[b], cmap="bwr", vmin=-vlim, vmax=vlim)
         axes[b + 1].set_title(f"voxel bin {b}")
+    fig.colorbar(im, ax=list(axes[1:]), orientation="horizontal", fraction=0.05, pad=0.04,
+                 label=f"voxel value (signed polarity, bilinear in time; clipped at ±{vlim:.3g})")
     for a in axes:
         a.axis("off")
-    fig.suptitle(f"{rec.source.name}  t0 = {t0 / 1e6:.6f} s")
-    fig.tight_layout()
-    with atomic_path(args.out) as tmp:
-        fig.savefig(tmp, dpi=100)
-    plt.close(fig)
+    fig.suptitle(f"{rec.source.name}  t0 = {t0 / 1e6:.6f} s  (colour scales: 99th percentile of the active pixels)")
+    try:
+        with atomic_path(args.out) as tmp:
+            fig.savefig(tmp, dpi=100, format="png")
+    except OSError as exc:
+        raise InputError(args.out, f"cannot write ({exc.strerror or exc})") from None
+    finally:
+        plt.close(fig)
     print(f"wrote {args.out}")
     return 0
 
@@ -211,6 +279,8 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         config = dataclasses.replace(EvalConfig(), **overrides)
     except ValueError as exc:
         raise ConfigError(str(exc)) from None
+    if args.plot:
+        _check_out_folder(args.plot)
     est = read_tum(args.estimate, time_unit=args.time_unit)
     gt = read_tum(args.groundtruth, time_unit=args.time_unit)
     ev = evaluate(est, gt, config)
@@ -225,7 +295,7 @@ def _cmd_eval(args: argparse.Namespace) -> int:
         print(format_metrics(ev.metrics))
         if args.plot:
             print(f"wrote {args.plot}")
-    return 0
+    return EXIT_TRACKING_FAILED if ev.metrics.failed else EXIT_OK
 
 
 def _add_simulate(p: argparse.ArgumentParser) -> None:
@@ -245,6 +315,7 @@ def _add_simulate(p: argparse.ArgumentParser) -> None:
 @_command("simulate", "simulate event sequences with ground-truth poses and depth from synthetic scenes")
 def _cmd_simulate(args: argparse.Namespace) -> int:
     import dataclasses
+    from pathlib import Path
 
     from .config import load_yaml
     from .errors import ConfigError
@@ -290,6 +361,8 @@ def _cmd_simulate(args: argparse.Namespace) -> int:
         bar.n = bar.total  # the per-step increments are floats; show the end exactly
     for path in paths:
         print(path)
+        if config.format == "both":  # the HDF5 file <name>.h5 and the ECD folder <name>/ beside it
+            print(Path(path).with_suffix(""))
     return 0
 
 
@@ -364,11 +437,55 @@ def _add_tracking_options(p: argparse.ArgumentParser) -> None:
     """Options shared by ``run`` and ``demo``: the network, the tracker settings, where to run."""
     _add_network_options(p, "VO settings: a preset (paper, rpg, mvsec, uzh-fpv, eds, cpu-fast) or a YAML file "
                             "(default: cpu-fast for the compact network, paper for the paper's)")
+    p.add_argument("--set", dest="settings", type=_setting, action="append", default=[], metavar="KEY=VALUE",
+                   help="override one VO setting of --config (repeatable), e.g. --set motion_probe_px=0.5 "
+                        "--set patches_per_frame=16")
     p.add_argument("--seed", type=int, default=0, help="seed of the patch sampling (same seed, same trajectory)")
     p.add_argument("--threads", type=int, default=1, metavar="N",
                    help="CPU threads of torch (default 1: the per-grid operations are too small to gain from more, "
                         "and slow down badly when the cores are shared)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def _setting(text: str) -> tuple[str, object]:
+    """``KEY=VALUE`` of ``--set``: KEY a :class:`~eventvo.vo.VOConfig` field, VALUE read as YAML (numbers, true)."""
+    import dataclasses
+
+    import yaml
+
+    from .vo import VOConfig
+
+    key, sep, value = text.partition("=")
+    key = key.strip()
+    names = sorted(f.name for f in dataclasses.fields(VOConfig))
+    if not sep or not key:
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE, got {text!r}")
+    if key not in names:
+        raise argparse.ArgumentTypeError(f"unknown VO setting {key!r}; settings: {', '.join(names)}")
+    try:
+        return key, yaml.safe_load(value)
+    except yaml.YAMLError:
+        return key, value
+
+
+def _with_settings(config, settings: Sequence[tuple[str, object]]):
+    """``config`` with the ``--set`` overrides applied (checked like a YAML file's values)."""
+    if not settings:
+        return config
+    from .config import from_dict, to_dict
+
+    return from_dict(type(config), {**to_dict(config), **dict(settings)}, source="--set")
+
+
+def _check_out_folder(path) -> None:
+    """An output path whose folder is missing is a bad option, found before any work is done."""
+    from pathlib import Path
+
+    from .errors import ConfigError
+
+    folder = Path(path).parent
+    if not folder.is_dir():
+        raise ConfigError(f"{path}: the folder {folder} does not exist")
 
 
 def _tracking_setup(args: argparse.Namespace, need_model: bool = True):
@@ -386,11 +503,12 @@ def _tracking_setup(args: argparse.Namespace, need_model: bool = True):
     if args.threads < 1:
         raise ConfigError(f"--threads must be >= 1, got {args.threads}")
     torch.set_num_threads(args.threads)
+    settings = getattr(args, "settings", ())
     if not need_model:
-        return None, load_vo_config(args.config or "cpu-fast"), device
+        return None, _with_settings(load_vo_config(args.config or "cpu-fast"), settings), device
     model, _ = load_model(args.weights, device)
     config = load_vo_config(args.config) if args.config else VOConfig.preset(default_config_name(model))
-    return model, config, device
+    return model, _with_settings(config, settings), device
 
 
 def _track_with_ground_truth_flow(path, config, device, seed: int):
@@ -430,10 +548,27 @@ def _track_with_progress(source, model, config, device, seed: int, quiet: bool, 
         bar.close()
 
 
-def _report_run(result, out: str, plot: str | None, ply: str | None, title: str) -> None:
-    """Write the outputs of a run (trajectory, plot, point cloud) and print its summary and metrics."""
+def _not_initialised(stats, config, windows: str) -> str:
+    """Why tracking never started, and which setting to change."""
+    if stats.dropped:
+        return (f"tracking never initialised: {stats.dropped} of {stats.grids} grids showed less motion than "
+                f"motion_probe_px={config.motion_probe_px:g} px (at 1/4 resolution) and were dropped, and "
+                f"{config.init_frames} frames are needed to start; on a short or slow clip lower the probe "
+                f"(--set motion_probe_px={config.motion_probe_px / 4:g}) or use longer windows (--window-ms, now "
+                f"{windows}); every pose is the first one")
+    if stats.frames < config.init_frames:
+        return (f"tracking never initialised: only {stats.frames} usable grids of the {config.init_frames} needed "
+                f"to start ({stats.skipped} had too few events); use shorter windows (--window-ms, now {windows}) "
+                f"or --set init_frames=K; every pose is the first one")
+    return "tracking never initialised: every pose is the first one"
+
+
+def _report_run(result, config, out: str, plot: str | None, ply: str | None, title: str) -> bool:
+    """Write the outputs of a run (trajectory, plot, point cloud) and print its summary and metrics;
+    True when tracking initialised and the evaluation (if there is ground truth) did not fail."""
     from .trajectory import write_tum
     from .vo import plot_trajectory, write_ply
+    from .vo.export import drop_far_points
 
     s = result.stats
     gt = result.recording.groundtruth
@@ -450,8 +585,11 @@ def _report_run(result, out: str, plot: str | None, ply: str | None, title: str)
             plot_evaluation(evaluation, plot, title=title)
         else:
             plot_trajectory(result.trajectory, plot, title=title)
+    far = 0
     if ply:
-        write_ply(result.points, ply)
+        points = drop_far_points(result.points)
+        far = len(result.points) - len(points)
+        write_ply(points, ply)
     rows = [
         ("windows", result.windows),
         ("grids", f"{s.grids} ({s.frames} frames, {s.keyframes} keyframes; {s.skipped} skipped, {s.invalid} invalid, "
@@ -462,9 +600,12 @@ def _report_run(result, out: str, plot: str | None, ply: str | None, title: str)
         rows.append(("recovered", f"{s.failed_updates} failed updates, {s.sanitized_edges} non-finite revisions, "
                                   f"{s.reinitializations} re-initialisations"))
     if not s.initialized:
-        rows.append(("warning", "tracking never initialised (too little motion?): every pose is the first one"))
+        rows.append(("warning", _not_initialised(s, config, result.windows)))
     rows.append(("trajectory", str(out)))
     rows += [(name, str(path)) for name, path in (("plot", plot), ("point cloud", ply)) if path]
+    if far:
+        rows[-1] = ("point cloud", f"{ply} ({far} of {len(result.points)} points left out: degenerate depths, "
+                                   "far beyond the others)")
     width = max(len(k) for k, _ in rows)
     for k, v in rows:
         print(f"{k:<{width}}  {v}")
@@ -472,6 +613,7 @@ def _report_run(result, out: str, plot: str | None, ply: str | None, title: str)
         from .eval import format_metrics
 
         print(format_metrics(evaluation.metrics))
+    return s.initialized and not (evaluation is not None and evaluation.metrics.failed)
 
 
 def _add_run(p: argparse.ArgumentParser) -> None:
@@ -497,20 +639,39 @@ def _cmd_run(args: argparse.Namespace) -> int:
 
     from .errors import ConfigError, InputError
 
+    from .events.calibration import check_calibration, intrinsics_values
+    from .vo import VOConfig
+
     source = Path(args.input)
     if not source.exists():
         raise InputError(source, "does not exist")
     out = Path(args.out) if args.out else source.parent / f"{source.stem if source.is_file() else source.name}_traj.txt"
     for path in (out, args.plot, args.ply):
-        if path is not None and not Path(path).parent.is_dir():
-            raise ConfigError(f"{path}: the folder {Path(path).parent} does not exist")
+        if path is not None:
+            _check_out_folder(path)
+    # every option is checked before the network and the events are loaded
+    if args.window_ms is not None and not args.window_ms > 0:
+        raise ConfigError(f"--window-ms must be positive, got {args.window_ms:g}")
+    if args.window_events is not None and args.window_events < 1:
+        raise ConfigError(f"--window-events must be >= 1, got {args.window_events}")
+    if args.calib is not None and args.intrinsics is not None:
+        raise ConfigError("give either --calib or --intrinsics, not both")
+    if args.camera is not None and args.calib is None:
+        raise ConfigError("--camera picks a camera of a --calib file; give --calib as well")
+    if args.intrinsics is not None:
+        intrinsics_values(args.intrinsics)
+    if args.calib is not None:
+        check_calibration(args.calib, args.camera)
+    _with_settings(VOConfig(), args.settings)
     model, config, device = _tracking_setup(args)
+    recording = _open_input(args)
+    note_kernel_compilation()
     result = _track_with_progress(
-        _open_input(args), model, config, device, args.seed, args.quiet, calib=args.calib,
+        recording, model, config, device, args.seed, args.quiet, calib=args.calib,
         intrinsics=args.intrinsics, camera=args.camera, window_ms=args.window_ms, window_events=args.window_events,
     )
-    _report_run(result, str(out), args.plot, args.ply, f"eventvo run {source.name}")
-    return 0
+    ok = _report_run(result, config, str(out), args.plot, args.ply, f"eventvo run {source.name}")
+    return EXIT_OK if ok else EXIT_TRACKING_FAILED
 
 
 def _add_demo(p: argparse.ArgumentParser) -> None:
@@ -531,11 +692,10 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     from .vo.demo import DEMO_SEQUENCE, demo_path, demo_sequence
 
     out = Path(args.out)
-    try:
-        out.mkdir(parents=True, exist_ok=True)
-    except OSError as exc:
-        raise InputError(out, f"cannot create the output folder ({exc.strerror})") from None
+    if out.exists() and not out.is_dir():
+        raise InputError(out, "exists and is not a folder")
     model, config, device = _tracking_setup(args, need_model=not args.ground_truth_flow)
+    note_kernel_compilation()
     seq = DEMO_SEQUENCE
     if args.refresh or not demo_path(seq).is_file():
         total = seq.duration_s
@@ -553,9 +713,13 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         result = _track_with_progress(path, model, config, device, args.seed, args.quiet)
     from .trajectory import write_tum
 
+    try:  # created only now, so that a demo that stops early leaves no empty folder behind
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise InputError(out, f"cannot create the output folder ({exc.strerror})") from None
     write_tum(result.recording.groundtruth, out / "groundtruth.txt")
-    _report_run(result, str(out / "trajectory.txt"), str(out / "trajectory.png"), None, "eventvo demo")
-    return 0
+    ok = _report_run(result, config, str(out / "trajectory.txt"), str(out / "trajectory.png"), None, "eventvo demo")
+    return EXIT_OK if ok else EXIT_TRACKING_FAILED
 
 
 def _add_benchmark(p: argparse.ArgumentParser) -> None:
@@ -591,6 +755,7 @@ def _cmd_benchmark(args: argparse.Namespace) -> int:
             raise ConfigError(f"--jobs must be >= 1, got {args.jobs}")
         bench = bm.make_benchmark(args.dataset, args.root, args.sequences, args.trials)
         model, config, device = _tracking_setup(args)
+        note_kernel_compilation()
         bench = dataclasses.replace(bench, config=config)
 
         def show(record: dict) -> None:

@@ -74,6 +74,22 @@ def test_estimate_outside_the_ground_truth_reports_a_failure(files, tmp_path, ca
     est, gt = files
     far = tmp_path / "far.txt"
     far.write_text("1.0 0 0 0 0 0 0 1\n2.0 1 0 0 0 0 0 1\n3.0 2 1 0 0 0 0 1\n")
-    assert main(["eval", str(far), str(gt), "--json"]) == 0
+    assert main(["eval", str(far), str(gt), "--json"]) == 3  # ran, and the result failed
     d = json.loads(capsys.readouterr().out)
     assert d["failed"] is True and d["n_matched"] == 0 and d["ate_rmse_m"] is None
+
+
+def test_slider_ground_truth_is_evaluated(tmp_path, capsys):
+    """Positions on one line: a finite ATE, the rotation about the line reported undetermined."""
+    t = np.arange(50) * 0.02
+    gt = tmp_path / "gt.txt"
+    est = tmp_path / "est.txt"
+    gt.write_text("".join(f"{s:.6f} {0.3 * s:.6f} 0 0 0 0 0 1\n" for s in t))
+    est.write_text("".join(f"{s:.6f} 0 {0.1 * s:.6f} 0 0 0 0 1\n" for s in t))
+    for align in ("sim3", "se3"):
+        code = main(["eval", str(est), str(gt), "--align", align])
+        text = capsys.readouterr().out
+        assert "undetermined" in text and "R_orient" in text
+        ate_cm = float(text.split("ATE ")[1].split("cm")[0])
+        assert np.isfinite(ate_cm)
+        assert code == (0 if align == "sim3" else 3)  # se3 keeps the wrong scale: the ATE bound fails it

@@ -258,7 +258,7 @@ def test_slider_ground_truth_gives_a_finite_ate_and_says_the_rotation_is_undeter
     assert m.ate_rmse_m == pytest.approx(ate, rel=1e-6)
     assert m.rot_rmse_orient_deg < 2.0  # the estimate's orientations carry 0.01 quaternion noise
     text = format_metrics(m)
-    assert "undetermined" in text and "R_rmse orient" in text
+    assert "undetermined" in text and "R_orient" in text
 
 
 def test_perfect_slider_estimate():

@@ -93,3 +93,20 @@ def test_undistortion_only_for_distorted_cameras():
     grids = list(voxel_stream(rec, make_windows(rec, VOConfig())[0], und, bins=5))
     assert len(grids) == 6 and all(v.shape == (5, 48, 64) for _, v in grids)
     assert all(v.abs().sum() > 0 for _, v in grids)
+
+
+def test_no_window_past_the_last_event_and_none_without_events():
+    # image stamps that go on for 3 s after events that end at 0.3 s (an ECD slice with the
+    # full images.txt), and an event gap of 100 ms in the middle
+    rec = recording()
+    t = rec.events.t.copy()
+    keep = (t < 100_000) | (t >= 200_000)
+    ev = rec.events
+    gap = Recording(EventArray(ev.x[keep], ev.y[keep], t[keep], ev.p[keep], 48, 64), Path("g.h5"), "h5", CALIB,
+                    None, np.arange(0, 3_300_000, 40_000, dtype=np.int64))
+    w, text = make_windows(gap, VOConfig())
+    assert len(w) and not w.empty.any()
+    assert w.t_start.max() <= gap.events.t_end and "without events left out" in text
+    assert not ((w.t_start >= 100_000) & (w.t_end <= 200_000)).any()
+    w, _ = make_windows(gap, VOConfig(), window_ms=10)
+    assert len(w) == 20 and not w.empty.any()  # 30 windows of 10 ms, 10 of them in the gap

@@ -117,6 +117,7 @@ def test_missing_bundled_weights_is_a_clear_error(files, tmp_path, capsys, monke
     monkeypatch.setenv("EVENTVO_CACHE", str(tmp_path / "cache"))
     expect_error(capsys, ["demo", "--quiet", "--out", str(tmp_path / "demo")], "no trained weights are bundled")
     assert not (tmp_path / "t.txt").exists() and not (tmp_path / "cache").exists()
+    assert not (tmp_path / "demo").exists()  # no empty output folder left behind
 
 
 def test_demo_tracks_the_cached_sequence(files, tmp_path, capsys, monkeypatch):
@@ -163,3 +164,56 @@ def test_demo_with_ground_truth_flow_needs_no_weights(files, tmp_path, capsys, m
     mpe = float(text.split("MPE")[1].split("%/m")[0])
     assert mpe < 2.0
     assert outputs(out) == ["groundtruth.txt", "trajectory.png", "trajectory.txt"]
+
+
+def test_tracking_that_never_initialises_exits_3_and_names_the_setting(files, tmp_path, capsys):
+    seq, weights, config = files
+    out = tmp_path / "t.txt"
+    code = main(["run", str(seq), "--weights", str(weights), "--config", str(config), "--out", str(out), "--quiet",
+                 "--set", "motion_probe_px=1000"])
+    text = capsys.readouterr().out
+    assert code == 3 and out.is_file()  # ran, wrote its outputs, and failed
+    assert "never initialised" in text and "--set motion_probe_px=" in text and "--window-ms" in text
+
+
+def test_options_are_rejected_before_any_work(files, tmp_path, capsys, monkeypatch):
+    import eventvo.cli as cli
+
+    def no_work(*args, **kwargs):
+        raise AssertionError("work started before the options were checked")
+
+    monkeypatch.setattr(cli, "_tracking_setup", no_work)
+    monkeypatch.setattr(cli, "_open_input", no_work)
+    seq, weights, config = files
+    out = tmp_path / "t.txt"
+    base = [str(seq), "--weights", str(weights), "--config", str(config), "--out", str(out), "--quiet"]
+    garbage = tmp_path / "garbage.txt"
+    garbage.write_text("this is not a calibration\n")
+    binary = tmp_path / "binary.txt"
+    binary.write_bytes(np.random.default_rng(0).integers(0, 256, 2000, dtype=np.uint8).tobytes())
+    expect_error(capsys, ["run", *base, "--intrinsics", "1,2,3"], "--intrinsics", "four numbers")
+    expect_error(capsys, ["run", *base, "--calib", str(garbage)], "garbage.txt", "calib.txt")
+    expect_error(capsys, ["run", *base, "--calib", str(binary)], "binary.txt", "not a text file")
+    expect_error(capsys, ["run", *base, "--window-ms", "-5"], "--window-ms", "positive")
+    expect_error(capsys, ["run", *base, "--set", "patch_lifetime=0"], "--set", "patch_lifetime")
+    assert main(["run", *base, "--set", "no_such_setting=1"]) == 2
+    assert "unknown VO setting" in capsys.readouterr().err
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("content", [b"hello world\n", bytes(np.random.default_rng(1).integers(0, 256, 3000,
+                                                                                               dtype=np.uint8))])
+def test_a_file_that_is_no_checkpoint_is_said_so_briefly(files, tmp_path, capsys, content):
+    seq, _, config = files
+    junk = tmp_path / "junk.txt"
+    junk.write_bytes(content)
+    expect_error(capsys, ["run", str(seq), "--weights", str(junk), "--config", str(config), "--quiet",
+                          "--out", str(tmp_path / "t.txt")], "junk.txt", "not a PyTorch checkpoint")
+
+
+def test_far_points_are_left_out_of_the_cloud():
+    rng = np.random.default_rng(0)
+    cloud = rng.normal(size=(200, 3))
+    far = np.array([[1000.0, 0, 0], [0, -900.0, 5], [3, 4, 1200.0]])
+    kept = export_module.drop_far_points(np.r_[cloud, far])
+    np.testing.assert_array_equal(kept, cloud)

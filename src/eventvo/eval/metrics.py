@@ -461,8 +461,8 @@ def format_metrics(m: Metrics) -> str:
             else f" (mean {cm(m.ate_mean_m)}, median {cm(m.ate_median_m)}, max {cm(m.ate_max_m)})")),
         ("R_rmse", ("n/a (rotation undetermined)" if m.rotation_undetermined else "n/a") if m.rot_rmse_deg is None
          else f"{m.rot_rmse_deg:.3f} deg (after the positions' {m.align} alignment)"),
-        ("R_rmse orient", "n/a" if m.rot_rmse_orient_deg is None
-         else f"{m.rot_rmse_orient_deg:.3f} deg (after one rotation fitted to the orientations)"),
+        ("R_orient", "n/a" if m.rot_rmse_orient_deg is None
+         else f"{m.rot_rmse_orient_deg:.3f} deg RMSE (after one rotation fitted to the orientations alone)"),
         ("MPE", "n/a" if m.mpe_pct_per_m is None else f"{m.mpe_pct_per_m:.3f} %/m "
          f"(ground-truth path {m.gt_path_length_m:.2f} m)"),
     ]

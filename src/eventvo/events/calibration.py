@@ -424,6 +424,9 @@ def load_calibration(path: str | Path, camera: int | None = None,
             raise InputError(path, "an Event Camera Dataset calib.txt holds no resolution; give the sensor size "
                                    "(the events' width and height)")
         return _ecd_from(path, text, *resolution)
+    if path.suffix.lower() == ".txt":
+        raise InputError(path, "not an Event Camera Dataset calib.txt: expected 4, 8 or 9 numbers "
+                               "(fx fy cx cy [k1 k2 p1 p2 [k3]])")
     data = _parse_document(path, text)
     kind = _detect(data)
     if kind == "kalibr":
@@ -440,6 +443,17 @@ def load_calibration(path: str | Path, camera: int | None = None,
     return _opencv_from(path, data) if kind == "opencv" else _plain_from(path, data)
 
 
+def check_calibration(path: str | Path, camera: int | None = None) -> None:
+    """Raise the :class:`InputError` that :func:`load_calibration` would for an unusable file, without
+    the sensor size, so that a command rejects a bad ``--calib`` before it reads any event."""
+    path = Path(path)
+    if _is_ecd_calib(read_text(path, "calibration")):
+        if camera not in (None, 0):
+            raise InputError(path, f"the file holds a single camera; camera {camera} does not exist")
+        return
+    load_calibration(path, camera)
+
+
 def save_calibration(calib: Calibration, path: str | Path) -> None:
     """Write eventvo's own calibration format: JSON for a ``.json`` suffix, YAML otherwise (atomic)."""
     path = Path(path)
@@ -451,14 +465,23 @@ def save_calibration(calib: Calibration, path: str | Path) -> None:
             tmp.write_text(yaml.safe_dump(data, sort_keys=False))
 
 
-def parse_intrinsics(text: str, width: int, height: int) -> Calibration:
-    """Undistorted pinhole calibration from ``"fx,fy,cx,cy"`` (commas and/or spaces), e.g. ``--intrinsics``."""
+def intrinsics_values(text: str) -> tuple[float, float, float, float]:
+    """(fx, fy, cx, cy), px, from ``"fx,fy,cx,cy"`` (commas and/or spaces), e.g. ``--intrinsics``;
+    checked before any event is read (the sensor size is checked by :func:`parse_intrinsics`)."""
     try:
         values = [float(p) for p in text.replace(",", " ").split()]
     except ValueError:
         values = []
     if len(values) != 4 or not all(np.isfinite(values)):
         raise ConfigError(f"--intrinsics: expected four numbers fx,fy,cx,cy (px), got {text!r}")
+    if not (values[0] > 0 and values[1] > 0):
+        raise ConfigError(f"--intrinsics: focal lengths fx, fy must be positive, got {text!r}")
+    return values[0], values[1], values[2], values[3]
+
+
+def parse_intrinsics(text: str, width: int, height: int) -> Calibration:
+    """Undistorted pinhole calibration from ``"fx,fy,cx,cy"`` (see :func:`intrinsics_values`)."""
+    values = intrinsics_values(text)
     try:
         return Calibration(int(width), int(height), *values)
     except ValueError as exc:

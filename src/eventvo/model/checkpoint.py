@@ -139,7 +139,19 @@ def infer_config(state: Mapping[str, torch.Tensor], base: ModelConfig | None = N
         raise CheckpointError(f"checkpoint has unusable sizes: {exc}") from None
 
 
+#: What a file torch.save wrote starts with: a zip archive (PyTorch >= 1.6) or a pickle (protocol >= 2).
+_SIGNATURES = (b"PK\x03\x04", b"\x80")
+
+
 def _read(path: Path, trusted: bool) -> Any:
+    try:
+        with open(path, "rb") as f:
+            head = f.read(4)
+    except OSError as exc:
+        raise CheckpointError(f"{path}: cannot read checkpoint ({exc.strerror or exc})") from None
+    if not head.startswith(_SIGNATURES):
+        raise CheckpointError(f"{path}: not a PyTorch checkpoint (neither the zip archive nor the pickle that "
+                              "torch.save writes)")
     try:
         return torch.load(path, map_location="cpu", weights_only=not trusted)
     except OSError as exc:
@@ -151,7 +163,7 @@ def _read(path: Path, trusted: bool) -> Any:
                 f"{path}: the file pickles objects other than tensors ({found.group(1)}), so it was not "
                 f"loaded; pass trusted=True only if you trust where it comes from"
             ) from None
-        raise CheckpointError(f"{path}: not a PyTorch checkpoint or corrupt ({_first_line(exc)})") from None
+        raise CheckpointError(f"{path}: corrupt PyTorch checkpoint (it cannot be unpickled)") from None
     except (RuntimeError, EOFError, ValueError, KeyError, AttributeError) as exc:
         raise CheckpointError(f"{path}: not a PyTorch checkpoint or corrupt ({_first_line(exc)})") from None
 

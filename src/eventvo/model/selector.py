@@ -123,9 +123,11 @@ def select_patches(
     pad_h, pad_w = (-hs) % factor, (-ws) % factor
     candidates = (hs + pad_h) * (ws + pad_w) // (factor * factor)
     if count // (grid * grid) > candidates:
+        most = candidates * grid * grid
         raise ConfigError(
-            f"{method} cannot choose {count // (grid * grid)} distinct patches in a grid cell of "
-            f"{candidates} candidates ({hs}x{ws} score map): use fewer patches_per_frame or a smaller grid"
+            f"the sensor is too small for {count} patches per frame: {method} draws {count // (grid * grid)} "
+            f"distinct patches in each cell of a {grid}x{grid} grid, which holds only {candidates} candidates on "
+            f"this {ws}x{hs} score map (1/4 of the sensor); use --set patches_per_frame={most} or fewer"
         )
     top, left = pad_h // 2, pad_w // 2
     padded = F.pad(score_map, (left, pad_w - left, top, pad_h - top))

@@ -85,8 +85,10 @@ def make_windows(recording: Recording, config: VOConfig, window_ms: float | None
                  window_events: int | None = None) -> tuple[Windows, str]:
     """The windows over the recording's events and a description (see the module docstring).
 
-    Windows whose stamp is not after the previous window's (event-count windows inside a burst of
-    simultaneous events) are dropped: a trajectory has one pose per time.
+    Windows without events (before the first or after the last event, or in a gap of the stream)
+    are left out: no pose is estimated for them. Windows whose stamp is not after the previous
+    window's (event-count windows inside a burst of simultaneous events) are dropped: a trajectory
+    has one pose per time.
     """
     ev = recording.events
     if window_ms is not None and window_events is not None:
@@ -103,6 +105,12 @@ def make_windows(recording: Recording, config: VOConfig, window_ms: float | None
         if not ms > 0:
             raise ConfigError(f"--window-ms must be positive, got {ms}")
         windows, described = fixed_duration(ev, max(1, int(round(ms * 1000)))), f"back-to-back {ms:g} ms"
+    # A window without events has nothing to track: no pose is written for it, so windows past the
+    # last event (image stamps that go on after the events end) neither give poses nor count as coverage.
+    if windows.n_empty:
+        n_empty = windows.n_empty
+        windows = windows.select(~windows.empty)
+        described += f" ({n_empty} windows without events left out)"
     later = np.ones(len(windows), bool)
     if len(windows) > 1:
         later[1:] = windows.stamp[1:] > np.maximum.accumulate(windows.stamp)[:-1]

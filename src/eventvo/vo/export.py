@@ -42,6 +42,21 @@ def default_config_name(model: DEVONet) -> str:
     return "paper" if same else "cpu-fast"
 
 
+def drop_far_points(points: np.ndarray, ratio: float = 20.0) -> np.ndarray:
+    """(K', 3) the points within ``ratio`` times the median distance from their median point.
+
+    A patch whose inverse depth converged to about zero lands hundreds of scene sizes away; one
+    such point makes a viewer zoom out until the map is a dot. A median-based radius is unmoved by
+    a few of them.
+    """
+    pts = np.asarray(points, np.float64).reshape(-1, 3)
+    if len(pts) < 2:
+        return pts
+    dist = np.linalg.norm(pts - np.median(pts, axis=0), axis=1)
+    radius = ratio * float(np.median(dist))
+    return pts[dist <= radius] if radius > 0 else pts
+
+
 def write_ply(points: np.ndarray, path: str | Path) -> Path:
     """Write (K, 3) points as a binary little-endian PLY point cloud, atomically."""
     pts = np.ascontiguousarray(points, dtype="<f4").reshape(-1, 3)
