@@ -473,8 +473,13 @@ def _with_settings(config, settings: Sequence[tuple[str, object]]):
     if not settings:
         return config
     from .config import from_dict, to_dict
+    from .errors import ConfigError
 
-    return from_dict(type(config), {**to_dict(config), **dict(settings)}, source="--set")
+    try:
+        return from_dict(type(config), {**to_dict(config), **dict(settings)}, source="--set")
+    except ConfigError as exc:
+        text = str(exc)
+        raise ConfigError(text if text.startswith("--set") else f"--set: {text}") from None
 
 
 def _check_out_folder(path) -> None:

@@ -39,34 +39,41 @@ def outputs(folder):
     return sorted(p.name for p in folder.iterdir())
 
 
+def ran(code, text):
+    """A run that wrote its outputs: status 0, or 3 exactly when its evaluation failed (the random
+    network of these tests tracks badly; the outputs are what is checked)."""
+    return code == (3 if "result     FAILED" in text else 0)
+
+
 def test_run_writes_a_tum_trajectory_plot_and_cloud(files, tmp_path, capsys):
     seq, weights, config = files
     out, plot, ply = tmp_path / "traj.txt", tmp_path / "traj.png", tmp_path / "map.ply"
     code = main(["run", str(seq), "--weights", str(weights), "--config", str(config), "--out", str(out),
                  "--plot", str(plot), "--ply", str(ply), "--quiet", "--seed", "3"])
-    assert code == 0
+    text = capsys.readouterr().out
+    assert ran(code, text)
     traj = read_tum(out)
     events = read_events(seq)
     assert len(traj) == int(np.ceil((events.t_end - events.t_start + 1) / 40_000))  # one pose per 40 ms window
     assert np.isfinite(traj.poses).all()
     assert plot.stat().st_size > 1000 and ply.read_bytes().startswith(b"ply\n")
-    text = capsys.readouterr().out
     for word in ("grids", "keyframes", "wall time", "grids/s", "ATE", "MPE"):
         assert word in text
     # seconds in the file, µs precision, camera-to-world
     assert out.read_text().splitlines()[1].split()[0].count(".") == 1
     again = tmp_path / "again.txt"
     assert main(["run", str(seq), "--weights", str(weights), "--config", str(config), "--out", str(again),
-                 "--quiet", "--seed", "3"]) == 0
+                 "--quiet", "--seed", "3"]) == code
     assert again.read_text() == out.read_text()  # same seed, same trajectory
 
 
-def test_run_default_output_and_window_options(files, tmp_path):
+def test_run_default_output_and_window_options(files, tmp_path, capsys):
     seq, weights, config = files
     local = tmp_path / "seq.h5"
     local.write_bytes(seq.read_bytes())
-    assert main(["run", str(local), "--weights", str(weights), "--config", str(config), "--quiet",
-                 "--window-events", "4000"]) == 0
+    code = main(["run", str(local), "--weights", str(weights), "--config", str(config), "--quiet",
+                 "--window-events", "4000"])
+    assert ran(code, capsys.readouterr().out)
     traj = read_tum(tmp_path / "seq_traj.txt")
     assert len(traj) == int(np.ceil(len(read_events(seq)) / 4000))
 
@@ -128,9 +135,11 @@ def test_demo_tracks_the_cached_sequence(files, tmp_path, capsys, monkeypatch):
     cached.parent.mkdir()
     cached.write_bytes(seq.read_bytes())  # as if simulated by an earlier demo
     out = tmp_path / "demo"
-    assert main(["demo", "--weights", str(weights), "--config", str(config), "--out", str(out), "--quiet"]) == 0
+    code = main(["demo", "--weights", str(weights), "--config", str(config), "--out", str(out), "--quiet"])
+    text = capsys.readouterr().out
+    assert ran(code, text)
     assert outputs(out) == ["groundtruth.txt", "trajectory.png", "trajectory.txt"]
-    assert "ATE" in capsys.readouterr().out
+    assert "ATE" in text
     assert len(read_tum(out / "trajectory.txt")) == 15  # 0.6 s in 40 ms windows
     assert list(cached.parent.iterdir()) == [cached]
 
@@ -196,8 +205,9 @@ def test_options_are_rejected_before_any_work(files, tmp_path, capsys, monkeypat
     expect_error(capsys, ["run", *base, "--calib", str(binary)], "binary.txt", "not a text file")
     expect_error(capsys, ["run", *base, "--window-ms", "-5"], "--window-ms", "positive")
     expect_error(capsys, ["run", *base, "--set", "patch_lifetime=0"], "--set", "patch_lifetime")
-    assert main(["run", *base, "--set", "no_such_setting=1"]) == 2
-    assert "unknown VO setting" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as exc:  # a usage error, from the parser
+        main(["run", *base, "--set", "no_such_setting=1"])
+    assert exc.value.code == 2 and "unknown VO setting" in capsys.readouterr().err
     assert not out.exists()
 
 
