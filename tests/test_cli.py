@@ -100,7 +100,7 @@ def test_info_gives_units_and_warns_when_ground_truth_barely_overlaps(tmp_path, 
     write_h5(f, ev, groundtruth=gt)
     assert main(["info", str(f)]) == 0
     out = capsys.readouterr().out
-    assert "path 0.00 m" in out and "covers 10% of the events" in out
+    assert "path 0.00 m" in out and "the ground truth covers 10% of the events, the events 53% of" in out
 
 
 def test_simulate_both_prints_both_outputs(tmp_path, capsys):
@@ -115,13 +115,16 @@ def test_cold_numba_cache_is_announced_once(tmp_path, monkeypatch, capsys):
     import eventvo.cli as cli
 
     (tmp_path / "kern_mod.py").write_text(
-        "import numba\n\n@numba.njit(cache=True)\ndef twice(x):\n    return 2 * x\n")
+        "import numba\n\n@numba.njit(cache=True)\ndef twice(x):\n    return 2 * x\n\n\n"
+        "@numba.njit(cache=True)\ndef never_called(x):\n    return x\n")
     monkeypatch.syspath_prepend(str(tmp_path))
     monkeypatch.setattr(cli, "_NOTED", [])
     import kern_mod
 
     assert cli.note_kernel_compilation(["kern_mod"]) == 1
-    assert "compiling 1 numba kernels" in capsys.readouterr().err
+    assert "compiling the numba kernels" in capsys.readouterr().err
     assert kern_mod.twice(3) == 6  # compiles and writes the cache
+    assert cli.note_kernel_compilation(["kern_mod"]) == 0  # warm, although never_called has no cache
+    monkeypatch.setattr(cli, "_NOTED", [])
     assert cli.note_kernel_compilation(["kern_mod"]) == 0
     assert capsys.readouterr().err == ""

@@ -26,19 +26,22 @@ EXIT_USER_ERROR = 2
 EXIT_TRACKING_FAILED = 3
 EXIT_INTERNAL_ERROR = 1
 
-#: Modules whose numba kernels tracking compiles on first use (``cache=True`` keeps them afterwards).
+#: Modules whose numba kernels every tracking run compiles on first use (``cache=True`` keeps them).
 _KERNEL_MODULES = (
-    "eventvo.ba", "eventvo.geometry.kernels", "eventvo.events.voxel", "eventvo.events.undistort",
-    "eventvo.events.filters", "eventvo.model.correlation", "eventvo.model.encoders", "eventvo.model.update",
+    "eventvo.ba", "eventvo.geometry.kernels", "eventvo.events.voxel", "eventvo.model.correlation",
+    "eventvo.model.encoders", "eventvo.model.update",
 )  # fmt: skip
 
 
 def note_kernel_compilation(modules: Sequence[str] = _KERNEL_MODULES) -> int:
-    """Say on stderr, once per process, that numba is about to compile kernels; return how many.
+    """Say on stderr, once per process, that numba is about to compile kernels; return how many of
+    ``modules`` need it.
 
-    A kernel needs compiling when its on-disk cache index (numba's own locator: ``__pycache__``
-    next to the module, or ``NUMBA_CACHE_DIR``) is missing or stale: the first run after an
-    install or an update. Reading the index is cheap (no compilation, no signature matching).
+    A module needs compiling when none of its own kernels has a valid on-disk cache index (numba's
+    own locator: ``__pycache__`` next to the module, or ``NUMBA_CACHE_DIR``; an index is stale once
+    the source changes): the first run after an install or an update. Per module, because kernels
+    inlined into others or used only by some commands never get an index of their own. Reading an
+    index is cheap (no compilation, no signature matching).
     """
     import importlib
 
@@ -46,15 +49,15 @@ def note_kernel_compilation(modules: Sequence[str] = _KERNEL_MODULES) -> int:
 
     cold = 0
     for name in modules:
-        for obj in vars(importlib.import_module(name)).values():
-            if isinstance(obj, numba.core.registry.CPUDispatcher):
-                try:
-                    cold += not obj._cache._cache_file._load_index()
-                except (AttributeError, OSError):  # another numba layout: say nothing rather than guess
-                    pass
+        own = [obj for obj in vars(importlib.import_module(name)).values()
+               if isinstance(obj, numba.core.registry.CPUDispatcher) and obj.py_func.__module__ == name]
+        try:
+            cold += bool(own) and not any(obj._cache._cache_file._load_index() for obj in own)
+        except (AttributeError, OSError):  # another numba layout: say nothing rather than guess
+            pass
     if cold and not _NOTED:
         _NOTED.append(True)
-        print(f"eventvo: compiling {cold} numba kernels for this machine (first run after an install or update, "
+        print("eventvo: compiling the numba kernels for this machine (first run after an install or update, "
               "about 20 s; cached afterwards)", file=sys.stderr, flush=True)
     return cold
 
@@ -147,11 +150,13 @@ def _cmd_info(args: argparse.Namespace) -> int:
         ("ground truth", f"{len(g)} poses, {g.t[0] / 1e6:.3f} .. {g.t[-1] / 1e6:.3f} s, path {g.path_length():.2f} m"
          if g is not None else "none")
     )
-    if g is not None and ev.duration_us > 0:
-        overlap = max(0, min(ev.t_end, int(g.t[-1])) - max(ev.t_start, int(g.t[0]))) / ev.duration_us
-        if overlap < 0.9:
-            rows.append(("warning", f"the ground truth covers {overlap:.0%} of the events' time span: only that "
-                                    "part of a run can be evaluated"))
+    if g is not None and ev.duration_us > 0 and g.t[-1] > g.t[0]:
+        both = max(0, min(ev.t_end, int(g.t[-1])) - max(ev.t_start, int(g.t[0])))
+        of_events, of_gt = both / ev.duration_us, both / (int(g.t[-1]) - int(g.t[0]))
+        if min(of_events, of_gt) < 0.9:
+            rows.append(("warning", f"events and ground truth overlap for {both / 1e6:.3f} s: the ground truth covers "
+                                    f"{of_events:.0%} of the events, the events {of_gt:.0%} of the ground truth; "
+                                    "only the overlap can be evaluated"))
     it = rec.image_timestamps
     if it is not None and len(it) > 1:
         rows.append(("image stamps", f"{len(it)} ({1e6 / np.mean(np.diff(it)):.1f} Hz)"))
@@ -553,19 +558,32 @@ def _track_with_progress(source, model, config, device, seed: int, quiet: bool, 
         bar.close()
 
 
-def _not_initialised(stats, config, windows: str) -> str:
+def _not_initialised(stats, config, events, windows: str) -> str:
     """Why tracking never started, and which setting to change."""
+    why = []
+    if stats.grids < config.init_frames:
+        ms = max(1, int(events.duration_us / 1e3 / (2 * config.init_frames)))
+        why.append(f"the {stats.grids} windows ({windows}) are fewer than the init_frames={config.init_frames} frames "
+                   f"needed to start: use shorter windows (--window-ms {ms})")
     if stats.dropped:
-        return (f"tracking never initialised: {stats.dropped} of {stats.grids} grids showed less motion than "
-                f"motion_probe_px={config.motion_probe_px:g} px (at 1/4 resolution) and were dropped, and "
-                f"{config.init_frames} frames are needed to start; on a short or slow clip lower the probe "
-                f"(--set motion_probe_px={config.motion_probe_px / 4:g}) or use longer windows (--window-ms, now "
-                f"{windows}); every pose is the first one")
-    if stats.frames < config.init_frames:
-        return (f"tracking never initialised: only {stats.frames} usable grids of the {config.init_frames} needed "
-                f"to start ({stats.skipped} had too few events); use shorter windows (--window-ms, now {windows}) "
-                f"or --set init_frames=K; every pose is the first one")
-    return "tracking never initialised: every pose is the first one"
+        why.append(f"{stats.dropped} of {stats.grids} grids moved less than motion_probe_px={config.motion_probe_px:g} "
+                   f"px (at 1/4 resolution) and were dropped: on a short or slow clip lower the probe "
+                   f"(--set motion_probe_px={config.motion_probe_px / 4:g})")
+    if stats.skipped:
+        why.append(f"{stats.skipped} grids had too few events (--window-ms longer, or --set min_nonzero=...)")
+    return "tracking never initialised (every pose is the first one): " + ("; ".join(why) or "too little motion")
+
+
+def _ground_truth_during(gt, events):
+    """The ground-truth samples over the events' time span, with one more on each side (so that the
+    first and last windows interpolate): a recording cut from a longer sequence is judged on its part."""
+    import numpy as np
+
+    from .trajectory import Trajectory
+
+    i = max(int(np.searchsorted(gt.t, events.t_start, "right")) - 1, 0)
+    j = min(int(np.searchsorted(gt.t, events.t_end, "left")) + 1, len(gt))
+    return Trajectory(gt.t[i:j], gt.poses[i:j]) if j - i >= 2 else gt
 
 
 def _report_run(result, config, out: str, plot: str | None, ply: str | None, title: str) -> bool:
@@ -581,7 +599,7 @@ def _report_run(result, config, out: str, plot: str | None, ply: str | None, tit
     if gt is not None:
         from .eval import evaluate
 
-        evaluation = evaluate(result.trajectory, gt)
+        evaluation = evaluate(result.trajectory, _ground_truth_during(gt, result.recording.events))
     write_tum(result.trajectory, out)
     if plot:
         if evaluation is not None:
@@ -605,7 +623,7 @@ def _report_run(result, config, out: str, plot: str | None, ply: str | None, tit
         rows.append(("recovered", f"{s.failed_updates} failed updates, {s.sanitized_edges} non-finite revisions, "
                                   f"{s.reinitializations} re-initialisations"))
     if not s.initialized:
-        rows.append(("warning", _not_initialised(s, config, result.windows)))
+        rows.append(("warning", _not_initialised(s, config, result.recording.events, result.windows)))
     rows.append(("trajectory", str(out)))
     rows += [(name, str(path)) for name, path in (("plot", plot), ("point cloud", ply)) if path]
     if far:

@@ -160,6 +160,12 @@ def test_three_p_random_keeps_the_best_candidates():
 def test_too_many_patches_is_a_config_error():
     with pytest.raises(ConfigError, match="distinct patches"):
         select_patches(torch.rand(1, 8, 8), 8, "pooled_multinomial", grid=2, generator=gen())
+    # a 78x42 sensor (N-CARS) at 1/4 resolution: the message says which setting to use instead
+    with pytest.raises(ConfigError, match=r"sensor is too small for 96 patches.*--set patches_per_frame=(\d+)") as exc:
+        select_patches(torch.rand(1, 10, 19), 96, "pooled_multinomial", grid=4, generator=gen())
+    most = int(str(exc.value).rsplit("=", 1)[1].split()[0])
+    x, _ = select_patches(torch.rand(1, 10, 19), most, "pooled_multinomial", grid=4, generator=gen())
+    assert x.shape == (1, most)
     with pytest.raises(ConfigError, match="divisible by 4"):
         select_patches(torch.rand(1, 40, 40), 10, "top_p", grid=2)
 

@@ -456,7 +456,7 @@ def format_metrics(m: Metrics) -> str:
         ("alignment", m.align + ("" if m.scale is None or m.align != "sim3" else f", scale {m.scale:.6g}")
          + (": positions collinear, its rotation about their line is undetermined" if m.rotation_undetermined
             else "")),
-        ("ATE", f"{cm(m.ate_rmse_m)} RMSE" + (
+        ("ATE", "n/a" if m.ate_rmse_m is None else f"{cm(m.ate_rmse_m)} RMSE" + (
             "" if m.ate_rmse_m is None
             else f" (mean {cm(m.ate_mean_m)}, median {cm(m.ate_median_m)}, max {cm(m.ate_max_m)})")),
         ("R_rmse", ("n/a (rotation undetermined)" if m.rotation_undetermined else "n/a") if m.rot_rmse_deg is None
