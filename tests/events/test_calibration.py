@@ -304,9 +304,11 @@ def test_ecd_calib_txt_is_detected_and_needs_the_sensor_size(tmp_path):
     assert info.value.path == str(path)
     with pytest.raises(InputError, match="single camera; camera 1"):
         load_calibration(path, camera=1, resolution=(240, 180))
-    # three numbers are neither calib.txt nor a mapping
-    with pytest.raises(InputError, match="must hold a mapping"):
+    # three numbers are not a calib.txt, and a .txt is not read as YAML
+    with pytest.raises(InputError, match="not an Event Camera Dataset calib.txt: expected 4, 8 or 9 numbers"):
         load_calibration(_write(tmp_path, "three.txt", "1 2 3\n"), resolution=(240, 180))
+    with pytest.raises(InputError, match="must hold a mapping"):
+        load_calibration(_write(tmp_path, "three.yaml", "1 2 3\n"), resolution=(240, 180))
 
 
 def test_parse_intrinsics():

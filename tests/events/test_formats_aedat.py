@@ -113,6 +113,8 @@ def test_wrong_magic(tmp_path):
     path = tmp_path / "x.aedat4"
     path.write_bytes(b"#!AER-DAT3.1\r\n" + b"\0" * 100)
     with pytest.raises(InputError, match="#!AER-DAT4.0"):
+        read_events(path, format="aedat4")
+    with pytest.raises(InputError, match="#!END-HEADER"):  # detected by its content: AEDAT 3.1
         read_events(path)
 
 
