@@ -660,10 +660,8 @@ def _add_run(p: argparse.ArgumentParser) -> None:
 def _cmd_run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
-    from .errors import ConfigError, InputError
-
-    from .events.calibration import check_calibration, intrinsics_values
-    from .vo import VOConfig
+    from .errors import InputError
+    from .vo import VOConfig, check_camera_options, check_window_options
 
     source = Path(args.input)
     if not source.exists():
@@ -673,18 +671,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
         if path is not None:
             _check_out_folder(path)
     # every option is checked before the network and the events are loaded
-    if args.window_ms is not None and not args.window_ms > 0:
-        raise ConfigError(f"--window-ms must be positive, got {args.window_ms:g}")
-    if args.window_events is not None and args.window_events < 1:
-        raise ConfigError(f"--window-events must be >= 1, got {args.window_events}")
-    if args.calib is not None and args.intrinsics is not None:
-        raise ConfigError("give either --calib or --intrinsics, not both")
-    if args.camera is not None and args.calib is None:
-        raise ConfigError("--camera picks a camera of a --calib file; give --calib as well")
-    if args.intrinsics is not None:
-        intrinsics_values(args.intrinsics)
-    if args.calib is not None:
-        check_calibration(args.calib, args.camera)
+    check_window_options(args.window_ms, args.window_events)
+    check_camera_options(args.calib, args.intrinsics, args.camera)
     _with_settings(VOConfig(), args.settings)
     model, config, device = _tracking_setup(args)
     recording = _open_input(args)

@@ -103,8 +103,14 @@ def test_missing_scorer_suggests_a_config(tmp_path, devo_state):
 def test_unreadable_files(tmp_path):
     corrupt = tmp_path / "corrupt.pth"
     corrupt.write_bytes(b"\x00not a checkpoint at all" * 10)
-    with pytest.raises(CheckpointError, match=r"corrupt.pth: not a PyTorch checkpoint or corrupt"):
+    with pytest.raises(CheckpointError, match=r"corrupt.pth: not a PyTorch checkpoint \(neither"):
         load_checkpoint(corrupt)
+    cut = tmp_path / "cut.pth"  # the start of a real checkpoint: its signature, then nothing usable
+    torch.save({"a": torch.zeros(1000)}, cut)
+    cut.write_bytes(cut.read_bytes()[:200])
+    with pytest.raises(CheckpointError, match=r"cut.pth: not a PyTorch checkpoint or corrupt") as exc:
+        load_checkpoint(cut)
+    assert "weights_only" not in str(exc.value)
     with pytest.raises(CheckpointError, match=r"missing.pth: cannot read checkpoint"):
         load_checkpoint(tmp_path / "missing.pth")
     other = tmp_path / "list.pth"

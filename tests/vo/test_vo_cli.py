@@ -182,7 +182,14 @@ def test_tracking_that_never_initialises_exits_3_and_names_the_setting(files, tm
                  "--set", "motion_probe_px=1000"])
     text = capsys.readouterr().out
     assert code == 3 and out.is_file()  # ran, wrote its outputs, and failed
-    assert "never initialised" in text and "--set motion_probe_px=" in text and "--window-ms" in text
+    assert "never initialised" in text and "14 of 15 grids moved less than motion_probe_px=1000" in text
+    assert "--set motion_probe_px=250" in text
+    # 0.6 s in 200 ms windows: fewer windows than the frames needed to start
+    code = main(["run", str(seq), "--weights", str(weights), "--config", str(config), "--out", str(out), "--quiet",
+                 "--window-ms", "200"])
+    text = capsys.readouterr().out
+    assert code == 3 and "the 3 windows (back-to-back 200 ms) are fewer than the init_frames=" in text
+    assert "use shorter windows (--window-ms " in text
 
 
 def test_options_are_rejected_before_any_work(files, tmp_path, capsys, monkeypatch):

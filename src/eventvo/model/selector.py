@@ -127,7 +127,7 @@ def select_patches(
         raise ConfigError(
             f"the sensor is too small for {count} patches per frame: {method} draws {count // (grid * grid)} "
             f"distinct patches in each cell of a {grid}x{grid} grid, which holds only {candidates} candidates on "
-            f"this {ws}x{hs} score map (1/4 of the sensor); use --set patches_per_frame={most} or fewer"
+            f"this {ws}x{hs} score map (about 1/4 of the sensor); use --set patches_per_frame={most} or fewer"
         )
     top, left = pad_h // 2, pad_w // 2
     padded = F.pad(score_map, (left, pad_w - left, top, pad_h - top))

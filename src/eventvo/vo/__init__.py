@@ -10,7 +10,16 @@
 - :class:`PatchGraph`, :class:`PoseHistory`: the bookkeeping behind the tracker.
 """
 
-from .batch import RunResult, camera_of, make_windows, track_file, track_recording, voxel_stream
+from .batch import (
+    RunResult,
+    camera_of,
+    check_camera_options,
+    check_window_options,
+    make_windows,
+    track_file,
+    track_recording,
+    voxel_stream,
+)
 from .config import MOTION_MODELS, PRESETS, REMOVED_POSES, VOConfig, load_vo_config
 from .export import BUNDLED_WEIGHTS, default_config_name, load_model, plot_trajectory, write_ply
 from .graph import PatchGraph
@@ -38,6 +47,8 @@ __all__ = [
     "UpdateSource",
     "VOConfig",
     "camera_of",
+    "check_camera_options",
+    "check_window_options",
     "default_config_name",
     "load_model",
     "load_vo_config",

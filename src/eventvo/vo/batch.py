@@ -18,7 +18,13 @@ import numpy as np
 import torch
 
 from ..errors import ConfigError, InputError
-from ..events.calibration import Calibration, load_calibration, parse_intrinsics
+from ..events.calibration import (
+    Calibration,
+    check_calibration,
+    intrinsics_values,
+    load_calibration,
+    parse_intrinsics,
+)
 from ..events.formats import open_recording
 from ..events.recording import Recording
 from ..events.undistort import Undistorter, pinhole_voxel_grid
@@ -59,15 +65,40 @@ class RunResult:
         return self.stats.grids / self.wall_s if self.wall_s > 0 else float("inf")
 
 
+def _camera_sources(calib, intrinsics, camera) -> None:
+    if calib is not None and intrinsics is not None:
+        raise ConfigError("give either --calib or --intrinsics, not both")
+    if camera is not None and calib is None:
+        raise ConfigError("--camera picks a camera of a --calib file; give --calib as well")
+
+
+def check_camera_options(calib: str | Path | None = None, intrinsics: str | None = None,
+                         camera: int | None = None) -> None:
+    """Raise the error :func:`camera_of` would for these options, without the events (a command
+    checks its options before it loads anything)."""
+    _camera_sources(calib, intrinsics, camera)
+    if intrinsics is not None:
+        intrinsics_values(intrinsics)
+    if calib is not None:
+        check_calibration(calib, camera)
+
+
+def check_window_options(window_ms: float | None = None, window_events: int | None = None) -> None:
+    """Raise the error :func:`make_windows` would for these options, without the events."""
+    if window_ms is not None and window_events is not None:
+        raise ConfigError("give either --window-ms or --window-events, not both")
+    if window_ms is not None and not float(window_ms) > 0:
+        raise ConfigError(f"--window-ms must be positive, got {window_ms:g}")
+    if window_events is not None and int(window_events) < 1:
+        raise ConfigError(f"--window-events must be >= 1, got {window_events}")
+
+
 def camera_of(recording: Recording, calib: str | Path | None = None, intrinsics: str | None = None,
               camera: int | None = None) -> Calibration:
     """The calibration to use: ``calib`` file (its camera ``camera`` when it holds several), else
     ``intrinsics`` (``"fx,fy,cx,cy"``), else the input's."""
     ev = recording.events
-    if calib is not None and intrinsics is not None:
-        raise ConfigError("give either --calib or --intrinsics, not both")
-    if camera is not None and calib is None:
-        raise ConfigError("--camera picks a camera of a --calib file; give --calib as well")
+    _camera_sources(calib, intrinsics, camera)
     if calib is not None:
         cam = load_calibration(calib, camera, resolution=(ev.width, ev.height))
         if (cam.width, cam.height) != (ev.width, ev.height):
@@ -91,8 +122,7 @@ def make_windows(recording: Recording, config: VOConfig, window_ms: float | None
     has one pose per time.
     """
     ev = recording.events
-    if window_ms is not None and window_events is not None:
-        raise ConfigError("give either --window-ms or --window-events, not both")
+    check_window_options(window_ms, window_events)
     stamps = recording.image_timestamps
     if window_events is not None:
         windows, described = fixed_count(ev, int(window_events)), f"{window_events} events each"
@@ -187,4 +217,5 @@ def track_file(
     return RunResult(trajectory, tracker.stats, recording, pinhole, described, wall, tracker.points(), reports)
 
 
-__all__ = ["RunResult", "camera_of", "make_windows", "track_file", "track_recording", "voxel_stream"]
+__all__ = ["RunResult", "camera_of", "check_camera_options", "check_window_options", "make_windows", "track_file",
+           "track_recording", "voxel_stream"]
