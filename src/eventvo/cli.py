@@ -214,18 +214,18 @@ def _cmd_show(args: argparse.Namespace) -> int:
     frame = np.zeros((ev.height, ev.width), np.float32)
     np.add.at(frame, (win.y.astype(np.intp), win.x.astype(np.intp)), win.p)
     vox = voxel_grid(win.x, win.y, win.t, win.p, ev.height, ev.width, bins=5).numpy()
-    fig, axes = plt.subplots(1, 6, figsize=(18, 3.6))
+    fig, axes = plt.subplots(1, 6, figsize=(18, 3.8), layout="constrained")
     lim = colour_limit(frame)
     im = axes[0].imshow(frame, cmap="bwr", vmin=-lim, vmax=lim)
     axes[0].set_title(f"events ({len(win):,}, {args.window_ms:g} ms)")
-    fig.colorbar(im, ax=axes[0], orientation="horizontal", fraction=0.05, pad=0.04,
-                 label=f"ON - OFF events per pixel (red ON, blue OFF; clipped at ±{lim:g})")
+    fig.colorbar(im, ax=axes[0], orientation="horizontal", fraction=0.08, pad=0.02,
+                 label=f"ON - OFF events per pixel\n(red ON, blue OFF; clipped at ±{lim:g})")
     vlim = colour_limit(vox, floor=1e-6)
     for b in range(5):
         im = axes[b + 1].imshow(vox[b], cmap="bwr", vmin=-vlim, vmax=vlim)
         axes[b + 1].set_title(f"voxel bin {b}")
-    fig.colorbar(im, ax=list(axes[1:]), orientation="horizontal", fraction=0.05, pad=0.04,
-                 label=f"voxel value (signed polarity, bilinear in time; clipped at ±{vlim:.3g})")
+    fig.colorbar(im, ax=list(axes[1:]), orientation="horizontal", fraction=0.08, pad=0.02, shrink=0.5,
+                 label=f"voxel value (polarity spread linearly over the two nearest bins)\nclipped at ±{vlim:.3g}")
     for a in axes:
         a.axis("off")
     fig.suptitle(f"{rec.source.name}  t0 = {t0 / 1e6:.6f} s  (colour scales: 99th percentile of the active pixels)")
