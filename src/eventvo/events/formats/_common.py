@@ -114,6 +114,30 @@ def make_events(
     return ev.validate(None if source is None else str(source))
 
 
+def fixed_records(path: Path, dtype: np.dtype, offset: int) -> np.ndarray:
+    """(N,) memory-mapped records of ``dtype`` from byte ``offset`` to the end of ``path``.
+
+    Raises:
+        InputError: the data is not a whole number of records (truncated file), or holds none.
+    """
+    size = path.stat().st_size - offset
+    if size % dtype.itemsize:
+        raise InputError(path, f"{size % dtype.itemsize} bytes after the last whole {dtype.itemsize}-byte event: "
+                               "truncated file")
+    if size <= 0:
+        raise InputError(path, "contains no events")
+    return np.memmap(path, dtype, "r", offset=offset)
+
+
+def unwrap_u32(t: np.ndarray) -> np.ndarray:
+    """(N,) 32-bit µs counter values -> int64 µs with the 2**32 wrap-arounds unrolled: a step back of
+    more than 2**31 is a wrap (so consecutive events must be less than 2**31 µs, ~36 min, apart)."""
+    t = np.asarray(t).astype(np.int64)
+    wraps = np.zeros(len(t), np.int64)
+    wraps[1:] = np.cumsum(np.diff(t) < -(1 << 31))
+    return t + (wraps << 32)
+
+
 def is_sorted(t: np.ndarray, chunk: int = 1 << 24) -> bool:
     """Whether (N,) ``t`` is non-decreasing, checked in chunks (bounded temporaries)."""
     for s in range(0, max(len(t) - 1, 0), chunk):

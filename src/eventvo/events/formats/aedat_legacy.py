@@ -31,7 +31,7 @@ import numpy as np
 
 from ...errors import InputError
 from ..recording import Recording
-from ._common import make_events
+from ._common import fixed_records, make_events, unwrap_u32
 
 MAGIC2 = b"#!AER-DAT2.0\r\n"
 MAGIC3 = b"#!AER-DAT3.1\r\n"
@@ -93,14 +93,6 @@ def _read_head(path: Path) -> bytes:
         raise InputError(path, f"cannot open ({exc.strerror})") from None
 
 
-def _unwrap_u32(t: np.ndarray) -> np.ndarray:
-    """(N,) uint32 µs → int64 µs with the 2**32 wrap-arounds unrolled (a backward jump > 2**31)."""
-    t = t.astype(np.int64)
-    wraps = np.zeros(len(t), np.int64)
-    wraps[1:] = np.cumsum(np.diff(t) < -(1 << 31))
-    return t + (wraps << 32)
-
-
 def read_aedat2(
     path: str | Path,
     *,
@@ -118,12 +110,7 @@ def read_aedat2(
         raise InputError(path, "does not start with #!AER-DAT2.0: not an AEDAT 2.0 file")
     lines, offset = _header_lines(path, head, None)
     chip = next((ln.split(":", 1)[1].strip() for ln in lines if ln.lower().startswith("aechip:")), None)
-    size = path.stat().st_size - offset
-    if size % _EVENT2.itemsize:
-        raise InputError(path, f"{size % _EVENT2.itemsize} bytes after the last whole 8-byte event: truncated file")
-    if size == 0:
-        raise InputError(path, "contains no events")
-    raw = np.memmap(path, _EVENT2, "r", offset=offset)
+    raw = fixed_records(path, _EVENT2, offset)
     a = raw["a"]
     stored = _chip_size(chip) if chip else None
     dvs128 = "DVS128" in chip.upper() if chip else bool(a.max() < (1 << 15)) and resolution in (None, (128, 128))
@@ -153,7 +140,7 @@ def read_aedat2(
     if chip:
         meta["chip"] = chip
     events = make_events(
-        w - 1 - x_raw, h - 1 - y_raw, _unwrap_u32(raw["t"][keep]), on[keep],
+        w - 1 - x_raw, h - 1 - y_raw, unwrap_u32(raw["t"][keep]), on[keep],
         source=path, resolution=resolution, stored=stored, metadata=meta, sort=sort,
     )  # fmt: skip
     return Recording(events, path, "aedat2", metadata=meta)

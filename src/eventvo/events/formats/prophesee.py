@@ -21,7 +21,7 @@ import numpy as np
 
 from ...errors import InputError
 from ..recording import Recording
-from ._common import error_text, make_events
+from ._common import error_text, fixed_records, make_events, unwrap_u32
 
 #: Header bytes scanned at most (real headers are well under 4 KiB).
 _MAX_HEADER = 1 << 16
@@ -179,17 +179,8 @@ def read_dat(
         raise InputError(path, "contains no events")
     if kind[1] != _DAT_EVENT.itemsize:
         raise InputError(path, f"event size {kind[1]} bytes, expected {_DAT_EVENT.itemsize}: not a CD .dat file")
-    offset += 2
-    size = path.stat().st_size - offset
-    if size % _DAT_EVENT.itemsize:
-        raise InputError(path, f"{size % _DAT_EVENT.itemsize} bytes after the last whole event: truncated file")
-    if size == 0:
-        raise InputError(path, "contains no events")
-    raw = np.memmap(path, _DAT_EVENT, "r", offset=offset)
-    t = raw["t"].astype(np.int64)
-    wraps = np.flatnonzero(np.diff(t) < -(1 << 31))
-    for i in wraps:
-        t[i + 1 :] += 1 << 32
+    raw = fixed_records(path, _DAT_EVENT, offset + 2)
+    t = unwrap_u32(raw["t"])
     d = raw["d"]
     x = (d & 0x3FFF).astype(np.uint16)
     y = ((d >> 14) & 0x3FFF).astype(np.uint16)
