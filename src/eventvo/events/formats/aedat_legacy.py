@@ -11,7 +11,7 @@ a 32-bit timestamp (µs, wraps every 2**32 µs). The address layout depends on t
 jAER stores both sensors' x mirrored and y with the origin at the bottom; the events returned here
 use the image convention of the other readers (origin top-left): x = W - 1 - x_raw,
 y = H - 1 - y_raw. The mirroring needs the sensor size, which the chip name gives (DVS128,
-DAVIS128/240/346/640); for another chip pass ``resolution``.
+DAVIS128/208/240/346/640, SBret10); for another chip pass ``resolution``.
 
 AEDAT 3.1 (cAER, libcaer): ``#!AER-DAT3.1\\r\\n``, ``#`` header lines up to ``#!END-HEADER\\r\\n``
 (the sensor size as ``dvsSizeX``/``dvsSizeY`` attributes of the source's XML or a
@@ -45,6 +45,7 @@ _CHIPS = {
     "DAVIS128": (128, 128),
     "DAVIS208": (208, 192),
     "DAVIS240": (240, 180),
+    "SBRET10": (240, 180),  # the DAVIS240's name in early jAER files
     "DAVIS346": (346, 260),
     "DAVIS640": (640, 480),
     "DVXPLORER": (640, 480),
