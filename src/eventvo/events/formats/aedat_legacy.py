@@ -187,7 +187,8 @@ def read_aedat3(
             raise InputError(path, f"packet header at byte {pos} is cut off: truncated file")
         hdr = np.frombuffer(data[pos : pos + _PACKET.itemsize].tobytes(), _PACKET)[0]
         ev_size, capacity, number = int(hdr["size"]), int(hdr["capacity"]), int(hdr["number"])
-        if not (0 <= int(hdr["type"]) < 1 << 14 and 0 < ev_size <= 1 << 20 and 0 <= number <= capacity):
+        if not (0 <= int(hdr["type"]) < 1 << 14 and 0 < ev_size <= 1 << 20 and 0 <= number <= capacity
+                and int(hdr["ts_overflow"]) >= 0):
             raise InputError(path, f"packet at byte {pos} has an invalid header (type {int(hdr['type'])}, event size "
                                    f"{ev_size}, {number} of {capacity} events): corrupt file")  # fmt: skip
         start, pos = pos + _PACKET.itemsize, pos + _PACKET.itemsize + capacity * ev_size
