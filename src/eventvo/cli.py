@@ -44,6 +44,7 @@ def note_kernel_compilation(modules: Sequence[str] = _KERNEL_MODULES) -> int:
     index is cheap (no compilation, no signature matching).
     """
     import importlib
+    import pickle
 
     import numba
 
@@ -53,8 +54,8 @@ def note_kernel_compilation(modules: Sequence[str] = _KERNEL_MODULES) -> int:
                if isinstance(obj, numba.core.registry.CPUDispatcher) and obj.py_func.__module__ == name]
         try:
             cold += bool(own) and not any(obj._cache._cache_file._load_index() for obj in own)
-        except (AttributeError, OSError):  # another numba layout: say nothing rather than guess
-            pass
+        except (AttributeError, OSError, EOFError, ValueError, pickle.UnpicklingError):
+            pass  # another numba layout, or an index numba itself will discard: say nothing rather than guess
     if cold and not _NOTED:
         _NOTED.append(True)
         print("eventvo: compiling the numba kernels for this machine (first run after an install or update, "

@@ -234,3 +234,22 @@ def test_far_points_are_left_out_of_the_cloud():
     far = np.array([[1000.0, 0, 0], [0, -900.0, 5], [3, 4, 1200.0]])
     kept = export_module.drop_far_points(np.r_[cloud, far])
     np.testing.assert_array_equal(kept, cloud)
+
+
+def test_no_poses_past_the_last_event(files, tmp_path, capsys):
+    """An ECD folder whose events.txt was cut (a slice) while images.txt runs on: poses only for the
+    image windows that hold events."""
+    _, weights, config = files
+    folder = simulate_sequence(dataclasses.replace(TINY_SIM, format="ecd"), tmp_path)
+    lines = (folder / "events.txt").read_text().splitlines()
+    cut = [ln for ln in lines if float(ln.split()[0]) < 0.3]
+    (folder / "events.txt").write_text("\n".join(cut) + "\n")
+    t_last = float(cut[-1].split()[0])
+    out = tmp_path / "t.txt"
+    code = main(["run", str(folder), "--weights", str(weights), "--config", str(config), "--out", str(out), "--quiet"])
+    text = capsys.readouterr().out
+    assert ran(code, text) and "windows without events left out" in text
+    stamps = read_tum(out).t / 1e6
+    image_t = np.array([float(ln.split()[0]) for ln in (folder / "images.txt").read_text().splitlines()])
+    assert image_t[-1] > 0.5 and stamps.max() <= t_last + np.diff(image_t).mean()
+    assert len(stamps) == np.count_nonzero(image_t <= t_last)
