@@ -8,12 +8,11 @@ from eventvo import ConfigError, InputError
 from eventvo.model import DEVONet, ModelConfig, SamplingConfig
 from eventvo.model.encoders import Encoder, InstanceNorm, feature_size
 
-KEYS_FILE = Path(__file__).resolve().parents[2] / ".." / "shared" / "reference" / "devo_checkpoint_keys.txt"
+#: The official DEVO checkpoint's parameter names and shapes, one "name (shape)" a line.
+KEYS_FILE = Path(__file__).resolve().parents[1] / "data" / "devo_checkpoint_keys.txt"
 
 
 def official_keys() -> dict[str, tuple[int, ...]]:
-    if not KEYS_FILE.exists():
-        pytest.skip(f"reference list of official parameters not found at {KEYS_FILE}")
     keys = {}
     for line in KEYS_FILE.read_text().splitlines():
         if line.strip() and not line.startswith("#"):

@@ -164,27 +164,36 @@ def test_direct_mode_learns_on_one_batch(batch):
 
 def test_confidence_loss_fits_the_confidences_to_the_residuals(batch):
     """With the confidence loss alone, 60 steps on one clip give the edges that end far from the
-    truth clearly lower confidences than those that end close, which they did not have before."""
+    truth clearly lower confidences than those that end close, which they did not have before.
+
+    Judged by a margin and a ranking, not by a threshold near the measured value: on this clip
+    the mean gap goes from 0.02 to 0.20 and the share of (close, far) pairs that the
+    confidences order rightly from 0.64 to 0.93 (x86 CPUs differ in the last digits)."""
     from eventvo.train import LossConfig, devo_loss
 
     model = _model(revisions="direct", iterations=2, direct_noise=2.0)
     opt = torch.optim.AdamW(model.network.parameters(), lr=2e-3)
     config = LossConfig(flow_weight=0.0, score_weight=0.0, confidence_weight=1.0)
 
-    def separation(out) -> float:
+    def separation(out) -> tuple[float, float]:
+        """(mean confidence of the close edges minus that of the far ones, share of the
+        (close, far) pairs in which the close edge has the higher confidence)."""
         terms = out.confidence[-1]
         w = terms.weight.detach().mean(dim=-1)[0]
         r = terms.residual.norm(dim=-1)[0]
         close, far = r < 1.0, ~(r < 3.0)  # far includes the edges without a valid ground truth (nan)
         assert close.any() and far.any()
-        return float(w[close].mean() - w[far].mean())
+        ordered = (w[close][:, None] > w[far][None, :]).double().mean()
+        return float(w[close].mean() - w[far].mean()), float(ordered)
 
-    before = separation(_run(model, batch, seed=3))
+    gap_before, _ = separation(_run(model, batch, seed=3))
     for _ in range(60):
         out = _run(model, batch, seed=3)
         loss = devo_loss(out, config)
         opt.zero_grad()
         loss.total.backward()
         opt.step()
-    assert abs(before) < 0.05
-    assert separation(out) > 0.2
+    gap_after, ordered_after = separation(out)
+    assert abs(gap_before) < 0.05
+    assert gap_after > 0.1
+    assert ordered_after > 0.8
