@@ -1,91 +1,22 @@
-# Stage 1 of the compact network: the paper objective (BA unroll, pose phase from the first step) from
-# the correspondence pre-training (stage 0b, configs/train_compact_pretrain2.yaml; its end is
-# checkpoints/compact_pretrain2.pt), flows up to 1/16 of the width (see docs/design.md, "Training: session 3" and
-# "Training: session 4").
-# Load with eventvo.train.load_train_config(path).
-model:
-  bins: 5
-  encoder_dim: 8
-  matching_dim: 32
-  context_dim: 64
-  scorer_dims:
-  - 2
-  - 4
-  - 8
-  score_map: scorer
-  patch_size: 3
-  corr_radius: 2
-  corr_levels:
-  - 1
-  - 4
-  sampling:
-    method: pooled_multinomial
-    train_method: 3p_random
-    patches_per_frame: 48
-    grid: 2
-    shift_quirk: true
+# Stage 1b of the compact network: the paper objective (BA unroll, the pose phase from the first
+# step) from the end of stage 0b, on an 800-step schedule. Its step 400 failed the fewest held-out
+# sequences of any stage (4 of 10) and starts stage 1e, configs/train_compact_long.yaml.
+base: train_compact.yaml
 data:
-  paths:
-  - data/train
-  frames: 10
-  flow_min: 0.015625
   flow_max: 0.0625
-  covisible_flow: 0.4
-  min_valid: 0.7
-  flow_stride: 16
-  depth_quantile: 0.98
-  depth_target: 0.7
-  cached_sequences: 8
   validation: []
-augment:
-  crop:
-  - 160
-  - 120
-  crop_mode: random
-  scale_prob: 0.8
-  max_scale_log2: 0.25
-  photometric_prob: 0.33
-  jitter: 0.0
 unroll:
-  iterations: 12
-  init_frames: 8
-  patches_per_frame: null
-  ba_iterations: 2
-  ba_lambda: 0.0001
-  ba_pose_damping: 10.0
-  edge_drop_prob: 0.1
   revisions: ba
   direct_noise: 0.5
 loss:
-  flow_weight: 0.1
-  pose_weight: 10.0
-  score_weight: 0.05
-  flow_max_gap: 2
-  score_max_gap: 16
-  score_alpha: 0.5
-  pose_from_iteration: 2
-  max_scale: 10.0
   structure_only_steps: 0
 optim:
-  steps: 1000
+  steps: 800
   lr: 0.0002
-  weight_decay: 1.0e-06
-  warmup: 0.01
-  clip: 10.0
-  batch_size: 1
 run:
   out_dir: runs/finetune
-  device: cpu
-  precision: auto
-  threads: 1
-  workers: 0
-  seed: 0
+  init: runs/pretrain2/checkpoints/step_00002000.pt
   checkpoint_every: 50
   keep_checkpoints: 100
-  log_every: 10
   image_every: 0
   validate_every: 0
-  validation_sequences: 2
-  vo_config: null
-  init: checkpoints/compact_pretrain2.pt
-  tensorboard: true

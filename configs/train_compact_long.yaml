@@ -1,92 +1,15 @@
-# Stage 1e of the compact network: the paper objective (BA unroll) with stage 1d's clips (data.flow_max
-# 0.09) on a long schedule, 6,000 steps (about five hours on two CPU processes at 0.33 steps/s),
-# run across sessions with --resume: stages 1b-1d plateaued at 4-7 failures of 10 over 1,000-step
-# schedules, and the network has had a few thousand steps against the paper's 240k
-# (docs/design.md, "Training: session 8"). From stage 1b step 400 (checkpoints/compact_finetune2.pt).
-# Load with eventvo.train.load_train_config(path).
-model:
-  bins: 5
-  encoder_dim: 8
-  matching_dim: 32
-  context_dim: 64
-  scorer_dims:
-  - 2
-  - 4
-  - 8
-  score_map: scorer
-  patch_size: 3
-  corr_radius: 2
-  corr_levels:
-  - 1
-  - 4
-  sampling:
-    method: pooled_multinomial
-    train_method: 3p_random
-    patches_per_frame: 48
-    grid: 2
-    shift_quirk: true
+# Stage 1e of the compact network: the paper objective from stage 1b step 400 with clips of larger
+# motion (data.flow_max 0.09 of the width: the held-out drone sequences move 14-24 px per 50 ms
+# grid at 240 px) on a long schedule, 6,000 steps (about five hours on two CPU processes).
+base: train_compact_finetune.yaml
 data:
-  paths:
-  - data/train
-  frames: 10
-  flow_min: 0.015625
   flow_max: 0.09
-  covisible_flow: 0.4
-  min_valid: 0.7
-  flow_stride: 16
-  depth_quantile: 0.98
-  depth_target: 0.7
-  cached_sequences: 8
-  validation: []
-augment:
-  crop:
-  - 160
-  - 120
-  crop_mode: random
-  scale_prob: 0.8
-  max_scale_log2: 0.25
-  photometric_prob: 0.33
-  jitter: 0.0
-unroll:
-  iterations: 12
-  init_frames: 8
-  patches_per_frame: null
-  ba_iterations: 2
-  ba_lambda: 0.0001
-  ba_pose_damping: 10.0
-  edge_drop_prob: 0.1
-  revisions: ba
-  direct_noise: 0.5
-loss:
-  flow_weight: 0.1
-  pose_weight: 10.0
-  score_weight: 0.05
-  flow_max_gap: 2
-  score_max_gap: 16
-  score_alpha: 0.5
-  pose_from_iteration: 2
-  max_scale: 10.0
-  structure_only_steps: 0
 optim:
   steps: 6000
   lr: 0.0001
-  weight_decay: 1.0e-06
-  warmup: 0.01
-  clip: 10.0
-  batch_size: 1
 run:
-  out_dir: runs/long1
-  device: cpu
-  precision: auto
-  threads: 1
-  workers: 0
+  out_dir: runs/long
+  init: runs/finetune/checkpoints/step_00000400.pt
   seed: 3
   checkpoint_every: 100
   keep_checkpoints: 20
-  log_every: 10
-  image_every: 0
-  validate_every: 0
-  validation_sequences: 2
-  vo_config: null
-  init: checkpoints/compact_finetune2.pt
-  tensorboard: true

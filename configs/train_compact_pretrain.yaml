@@ -1,92 +1,27 @@
-# Stage 0 of the compact network: correspondence pre-training (unroll.revisions: direct, no BA) on
-# clips of 5 grids, 6 updates, 2 clips per step; the paper objective then continues from its last
-# checkpoint (see docs/design.md, "Training: session 3"). Load with eventvo.train.load_train_config(path).
-# Steps 1-2,300 ran without the confidence term (loss.confidence_weight did not exist yet); it is on from step 2,301
-# (docs/design.md, "Training: session 4").
-model:
-  bins: 5
-  encoder_dim: 8
-  matching_dim: 32
-  context_dim: 64
-  scorer_dims:
-  - 2
-  - 4
-  - 8
-  score_map: scorer
-  patch_size: 3
-  corr_radius: 2
-  corr_levels:
-  - 1
-  - 4
-  sampling:
-    method: pooled_multinomial
-    train_method: 3p_random
-    patches_per_frame: 48
-    grid: 2
-    shift_quirk: true
+# Stage 0 of the compact network: correspondence pre-training (unroll.revisions: direct, no bundle
+# adjustment) on clips of 5 grids, 6 updates, 2 clips per step, with the confidence term. Its end
+# (step 3,000) starts stage 0b, configs/train_compact_pretrain2.yaml. Lineage and results:
+# docs/design.md, "Training". Load with eventvo.train.load_train_config(path).
+base: train_compact.yaml
 data:
-  paths:
-  - data/train
   frames: 5
-  flow_min: 0.015625
   flow_max: 0.0625
-  covisible_flow: 0.4
-  min_valid: 0.7
-  flow_stride: 16
-  depth_quantile: 0.98
-  depth_target: 0.7
-  cached_sequences: 8
   validation: []
-augment:
-  crop:
-  - 160
-  - 120
-  crop_mode: random
-  scale_prob: 0.8
-  max_scale_log2: 0.25
-  photometric_prob: 0.33
-  jitter: 0.0
 unroll:
   iterations: 6
   init_frames: 5
-  patches_per_frame: null
-  ba_iterations: 2
-  ba_lambda: 0.0001
-  ba_pose_damping: 10.0
-  edge_drop_prob: 0.1
   revisions: direct
   direct_noise: 0.5
 loss:
-  flow_weight: 0.1
-  pose_weight: 10.0
-  score_weight: 0.05
-  flow_max_gap: 2
-  score_max_gap: 16
-  score_alpha: 0.5
-  pose_from_iteration: 2
-  max_scale: 10.0
-  structure_only_steps: 0
   confidence_weight: 0.1
+  structure_only_steps: 0
 optim:
   steps: 3000
   lr: 0.0005
-  weight_decay: 1.0e-06
-  warmup: 0.01
-  clip: 10.0
   batch_size: 2
 run:
   out_dir: runs/pretrain
-  device: cpu
-  precision: auto
-  threads: 1
-  workers: 0
-  seed: 0
   checkpoint_every: 100
   keep_checkpoints: 100
-  log_every: 10
   image_every: 0
   validate_every: 0
-  validation_sequences: 2
-  vo_config: null
-  init: null
-  tensorboard: true

@@ -1,92 +1,13 @@
-# Stage 0b of the compact network: the correspondence pre-training continued from the end of stage 0
-# (configs/train_compact_pretrain.yaml, 3,000 steps, checkpoints/compact_pretrain.pt) on a new one-cycle schedule,
-# with clips of larger motion (data.flow_max 0.09 of the width instead of 0.0625: the stage-0 network's capture
-# range from a zero-motion start is ~2 px at 1/4 resolution) and the confidence term on from the start
-# (docs/design.md, "Training: session 4"). Load with eventvo.train.load_train_config(path).
-model:
-  bins: 5
-  encoder_dim: 8
-  matching_dim: 32
-  context_dim: 64
-  scorer_dims:
-  - 2
-  - 4
-  - 8
-  score_map: scorer
-  patch_size: 3
-  corr_radius: 2
-  corr_levels:
-  - 1
-  - 4
-  sampling:
-    method: pooled_multinomial
-    train_method: 3p_random
-    patches_per_frame: 48
-    grid: 2
-    shift_quirk: true
+# Stage 0b of the compact network: the correspondence pre-training of stage 0 continued from its
+# end on a new one-cycle schedule, with clips of larger motion (data.flow_max 0.09 of the width:
+# the stage-0 network's capture range from a zero-motion start is about 2 px at 1/4 resolution).
+# Its end (step 2,000) starts stage 1b, configs/train_compact_finetune.yaml.
+base: train_compact_pretrain.yaml
 data:
-  paths:
-  - data/train
-  frames: 5
-  flow_min: 0.015625
   flow_max: 0.09
-  covisible_flow: 0.4
-  min_valid: 0.7
-  flow_stride: 16
-  depth_quantile: 0.98
-  depth_target: 0.7
-  cached_sequences: 8
-  validation: []
-augment:
-  crop:
-  - 160
-  - 120
-  crop_mode: random
-  scale_prob: 0.8
-  max_scale_log2: 0.25
-  photometric_prob: 0.33
-  jitter: 0.0
-unroll:
-  iterations: 6
-  init_frames: 5
-  patches_per_frame: null
-  ba_iterations: 2
-  ba_lambda: 0.0001
-  ba_pose_damping: 10.0
-  edge_drop_prob: 0.1
-  revisions: direct
-  direct_noise: 0.5
-loss:
-  flow_weight: 0.1
-  pose_weight: 10.0
-  score_weight: 0.05
-  flow_max_gap: 2
-  score_max_gap: 16
-  score_alpha: 0.5
-  pose_from_iteration: 2
-  max_scale: 10.0
-  structure_only_steps: 0
-  confidence_weight: 0.1
 optim:
   steps: 2000
   lr: 0.0003
-  weight_decay: 1.0e-06
-  warmup: 0.01
-  clip: 10.0
-  batch_size: 2
 run:
   out_dir: runs/pretrain2
-  device: cpu
-  precision: auto
-  threads: 1
-  workers: 0
-  seed: 0
-  checkpoint_every: 100
-  keep_checkpoints: 100
-  log_every: 10
-  image_every: 0
-  validate_every: 0
-  validation_sequences: 2
-  vo_config: null
-  init: checkpoints/compact_pretrain.pt
-  tensorboard: true
+  init: runs/pretrain/checkpoints/step_00003000.pt

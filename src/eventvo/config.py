@@ -2,6 +2,10 @@
 
 Each config is a dataclass whose field defaults are the single source of defaults; YAML files only
 override fields. Unknown keys are errors, so that a typo never silently falls back to a default.
+
+A YAML file may name another with a top-level ``base:`` key (a path relative to the file): the file
+then overrides single fields of its base, section by section, so that a stage of a staged training
+states only what differs from the run it continues.
 """
 
 from __future__ import annotations
@@ -62,7 +66,14 @@ def to_dict(config: Any) -> dict[str, Any]:
 
 
 def load_yaml(cls: type[T], path: str | Path) -> T:
-    """Load dataclass ``cls`` from a YAML file."""
+    """Load dataclass ``cls`` from a YAML file (and the chain of files its ``base:`` keys name)."""
+    path = Path(path)
+    return from_dict(cls, read_yaml(path), source=str(path))
+
+
+def read_yaml(path: str | Path, _seen: tuple[Path, ...] = ()) -> dict[str, Any] | None:
+    """The mapping of a YAML config file with its ``base:`` chain merged in (the file wins, nested
+    mappings are merged key by key, lists and values replaced whole)."""
     path = Path(path)
     try:
         data = yaml.safe_load(path.read_text())
@@ -70,7 +81,29 @@ def load_yaml(cls: type[T], path: str | Path) -> T:
         raise ConfigError(f"{path}: cannot read config ({exc.strerror})") from None
     except yaml.YAMLError as exc:
         raise ConfigError(f"{path}: invalid YAML ({str(exc).splitlines()[0]})") from None
-    return from_dict(cls, data, source=str(path))
+    if not isinstance(data, dict) or "base" not in data:
+        return data
+    base = data.pop("base")
+    if not isinstance(base, str):
+        raise ConfigError(f"{path}: base must be the path of a YAML file, got {base!r}")
+    base_path = (path.parent / base).resolve()
+    if base_path in _seen or base_path == path.resolve():
+        raise ConfigError(f"{path}: base {base} leads back to a file already in the chain")
+    if not base_path.is_file():
+        raise ConfigError(f"{path}: base {base} not found (looked for {base_path})")
+    parent = read_yaml(base_path, (*_seen, path.resolve()))
+    if not isinstance(parent, dict):
+        raise ConfigError(f"{base_path}: a base config must be a mapping")
+    return _merged(parent, data)
+
+
+def _merged(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
+    out = dict(base)
+    for key, value in over.items():
+        if isinstance(value, dict) and isinstance(out.get(key), dict):
+            value = _merged(out[key], value)
+        out[key] = value
+    return out
 
 
 def save_yaml(config: Any, path: str | Path) -> None:

@@ -3,15 +3,12 @@
 from __future__ import annotations
 
 import dataclasses
-from pathlib import Path
 
 import pytest
 
 from eventvo import ConfigError
 from eventvo.config import load_yaml, save_yaml
 from eventvo.vo import PRESETS, VOConfig, load_vo_config
-
-CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 
 
 def test_paper_defaults():
@@ -32,8 +29,9 @@ def test_per_dataset_presets():
 
 
 @pytest.mark.parametrize("name", sorted(PRESETS))
-def test_yaml_files_match_the_presets(name):
-    path = CONFIGS / f"vo_{name.replace('-', '_')}.yaml"
+def test_presets_round_trip_through_yaml(name, tmp_path):
+    path = tmp_path / f"{name}.yaml"
+    save_yaml(PRESETS[name], path)
     assert load_yaml(VOConfig, path) == PRESETS[name]
     assert load_vo_config(path) == load_vo_config(name) == PRESETS[name]
 

@@ -2,9 +2,11 @@
 
 :class:`TrainConfig`'s field defaults are the paper's training (``devo``: the paper's network,
 clips of N = 15 voxel grids, P = 80 patches, 18 updates, 240 000 steps, AdamW at 8e-5) and
-:data:`PRESETS` adds ``compact``, the network for real-time CPU tracking trained on a CPU. The
-YAML files ``configs/train_<name>.yaml`` are these presets written out; load them (or any YAML
-that overrides single fields) with :func:`load_train_config`.
+:data:`PRESETS` adds ``compact``, the network for real-time CPU tracking trained on a CPU.
+``configs/train_devo.yaml`` and ``configs/train_compact.yaml`` are these presets written out; the
+stages of the compact network's staged training override single fields of the latter through a
+``base:`` key. Load any of them (or any YAML that overrides single fields) with
+:func:`load_train_config`.
 """
 
 from __future__ import annotations

@@ -3,8 +3,9 @@
 :class:`VOConfig`'s field defaults are the paper's setting (the official ``default.yaml``); the
 named presets in :data:`PRESETS` change only what the paper changes per dataset (the keyframe
 threshold, and EDS's half-length windows) plus ``cpu-fast``, the setting that goes with the
-``compact`` network for real-time tracking on a 2-core CPU. The YAML files ``configs/vo_*.yaml``
-are these presets written out; :func:`load_vo_config` accepts a preset name or a YAML path.
+``compact`` network for real-time tracking on a 2-core CPU. The presets live here only;
+:func:`load_vo_config` accepts a preset name or a YAML file that overrides single fields (write
+one out with :func:`eventvo.config.save_yaml` to start from a preset).
 """
 
 from __future__ import annotations
