@@ -1,8 +1,8 @@
 """The network's flow inside the tracker: how far each edge's reprojection is from the truth
 before and after its update, by edge gap, on simulated sequences; and the trajectories' ATE.
 
-    python benchmarks/bench_tracker_flow.py checkpoints/compact_pretrain2.pt data/val
-    python benchmarks/bench_tracker_flow.py CKPT data/val --gt-confidence 1.5
+    python tools/diagnostics/bench_tracker_flow.py runs/pretrain2/checkpoints/step_00002000.pt data/val
+    python tools/diagnostics/bench_tracker_flow.py CKPT data/val --gt-confidence 1.5
 
 Each ``*.h5`` sequence of the folder (or those named by ``--sequences``) is tracked by the
 network under the VO preset (default cpu-fast, motion probe ``--probe`` px) with the simulated

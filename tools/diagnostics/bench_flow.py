@@ -1,7 +1,7 @@
 """Held-out correspondence accuracy of a checkpoint: flow error by starting error, and how well
 its confidences rank the edges.
 
-    python benchmarks/bench_flow.py runs/pretrain/checkpoints/step_00003000.pt data/val
+    python tools/diagnostics/bench_flow.py runs/pretrain/checkpoints/step_00003000.pt data/val
 
 Fixed clips of the held-out sequences (no augmentation, centre crop of the run's size; consecutive
 clip frames with a mean flow between ``--flow-min`` and ``--flow-max`` of the width, the same for

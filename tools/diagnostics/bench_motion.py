@@ -1,6 +1,6 @@
 """How far simulated sequences move per voxel grid, against a training config's clip range.
 
-    python benchmarks/bench_motion.py configs/train_compact_finetune3.yaml data/val data/train
+    python tools/diagnostics/bench_motion.py configs/train_compact_finetune.yaml data/val data/train
 
 For every ``*.h5`` sequence of the folders: the mean optical flow (full-resolution px, from the
 ground-truth depth and poses, as the training dataset's frame graph computes it) between

@@ -1,6 +1,6 @@
 """The training objective's figures on clips of the training and of the held-out sequences.
 
-    python benchmarks/bench_clips.py checkpoints/compact_finetune2.pt --config configs/train_compact_finetune4.yaml
+    python tools/diagnostics/bench_clips.py runs/finetune/checkpoints/step_00000400.pt --config configs/train_compact_long.yaml
 
 The network of the checkpoint runs the training forward of the config (its unroll, clip sampling
 and losses; no augmentation, no gradient) on ``--clips`` clips drawn with the same seed from each
@@ -16,7 +16,7 @@ starting every 4 grids of every sequence of the folders (not the frame graph's d
 (1: no drift within the clip); ``--clips`` does not apply. The per-clip pose error does not see
 either: its clips move little and it is scored after a scale fit.
 
-    python benchmarks/bench_clips.py CKPT --config configs/train_compact_finetune4.yaml --folders data/val --consecutive 1
+    python tools/diagnostics/bench_clips.py CKPT --config configs/train_compact_long.yaml --folders data/val --consecutive 1
 """
 
 from __future__ import annotations
