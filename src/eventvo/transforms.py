@@ -18,19 +18,25 @@ def quat_normalize(q: np.ndarray) -> np.ndarray:
     return np.where(q[..., 3:4] < 0, -q, q)
 
 
+def rotation_entries(x, y, z, w):
+    """The nine entries of the rotation matrix of the unit quaternion (x, y, z, w), row by row.
+
+    Plain arithmetic, so that one formula serves numpy arrays (:func:`quat_to_matrix`), torch
+    tensors (:func:`eventvo.geometry.lie.quat_to_matrix`) and scalars inside numba kernels
+    (:func:`eventvo.geometry.kernels.quat_matrix`, which jits it).
+    """
+    return (
+        1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w),
+        2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w),
+        2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y),
+    )
+
+
 def quat_to_matrix(q: np.ndarray) -> np.ndarray:
-    """(..., 4) quaternions (x, y, z, w) -> (..., 3, 3) rotation matrices."""
+    """(..., 4) quaternions (x, y, z, w) -> (..., 3, 3) rotation matrices (normalised first)."""
     q = np.asarray(q, np.float64)
     q = q / np.linalg.norm(q, axis=-1, keepdims=True)
-    x, y, z, w = np.moveaxis(q, -1, 0)
-    r = np.stack(
-        [
-            1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w),
-            2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w),
-            2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y),
-        ],
-        axis=-1,
-    )
+    r = np.stack(rotation_entries(*np.moveaxis(q, -1, 0)), axis=-1)
     return r.reshape(q.shape[:-1] + (3, 3))
 
 

@@ -14,6 +14,8 @@ import math
 import numba
 import numpy as np
 
+from ..transforms import rotation_entries
+
 
 @numba.njit(cache=True, nogil=True, inline="always")
 def cross3(ax, ay, az, bx, by, bz):  # pragma: no cover - compiled
@@ -21,14 +23,17 @@ def cross3(ax, ay, az, bx, by, bz):  # pragma: no cover - compiled
     return ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
 
 
+_rotation_entries = numba.njit(cache=True, nogil=True, inline="always")(rotation_entries)
+
+
 @numba.njit(cache=True, nogil=True, inline="always")
 def quat_matrix(q, r):  # pragma: no cover - compiled
     """Rotation matrix r (3, 3) of the unit quaternion q (x, y, z, w), as
-    :func:`eventvo.geometry.lie.quat_to_matrix`."""
-    x, y, z, w = q[0], q[1], q[2], q[3]
-    r[0, 0], r[0, 1], r[0, 2] = 1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w)
-    r[1, 0], r[1, 1], r[1, 2] = 2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w)
-    r[2, 0], r[2, 1], r[2, 2] = 2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)
+    :func:`eventvo.geometry.lie.quat_to_matrix` (the same formula, :func:`eventvo.transforms.rotation_entries`)."""
+    e = _rotation_entries(q[0], q[1], q[2], q[3])
+    r[0, 0], r[0, 1], r[0, 2] = e[0], e[1], e[2]
+    r[1, 0], r[1, 1], r[1, 2] = e[3], e[4], e[5]
+    r[2, 0], r[2, 1], r[2, 2] = e[6], e[7], e[8]
 
 
 @numba.njit(cache=True, nogil=True)

@@ -18,6 +18,8 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
+from ..transforms import rotation_entries
+
 
 def small_angle_sq(dtype: torch.dtype) -> float:
     """Squared angle below which the Taylor branches are used.
@@ -77,15 +79,7 @@ def quat_rotate(q: Tensor, p: Tensor) -> Tensor:
 
 def quat_to_matrix(q: Tensor) -> Tensor:
     """(..., 4) unit quaternions -> (..., 3, 3) rotation matrices."""
-    x, y, z, w = q.unbind(-1)
-    r = torch.stack(
-        [
-            1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w),
-            2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w),
-            2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y),
-        ],
-        dim=-1,
-    )
+    r = torch.stack(rotation_entries(*q.unbind(-1)), dim=-1)
     return r.reshape(q.shape[:-1] + (3, 3))
 
 
