@@ -7,10 +7,10 @@ loaded on first use (PEP 562), so that ``import eventvo`` and the command line's
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
 
 from .errors import CheckpointError, ConfigError, EventvoError, InputError, TrackingError
+from .lazy import lazy_exports
 
 __version__ = "0.1.0"
 
@@ -48,18 +48,7 @@ __all__ = [
 ]
 
 
-def __getattr__(name: str) -> Any:
-    module = _LAZY.get(name)
-    if module is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(importlib.import_module(module, __name__), name)
-    globals()[name] = value  # later look-ups skip this function
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
-
+__getattr__, __dir__ = lazy_exports(__name__, _LAZY, globals())
 
 if TYPE_CHECKING:  # for type checkers and IDEs, which do not run __getattr__
     from .events.calibration import Calibration, load_calibration
