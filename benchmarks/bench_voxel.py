@@ -8,8 +8,8 @@ events per second, best of ``--repeat`` runs, including the allocation of the gr
     python benchmarks/bench_voxel.py                 # 5 M events, both sizes, both coordinate types
     python benchmarks/bench_voxel.py --events 1000000 --repeat 3
     python benchmarks/bench_voxel.py --sizes 640x480 --coords float --reference-repeat 0   # no reference timing
-    git show HEAD:src/eventvo/events/voxel.py > /tmp/voxel_head.py   # before/after a change, interleaved:
-    python benchmarks/bench_voxel.py --baseline /tmp/voxel_head.py --reference-repeat 0
+    git show HEAD:src/eventvo/events/voxel.py > voxel_head.py   # before/after a change, interleaved:
+    python benchmarks/bench_voxel.py --baseline voxel_head.py --reference-repeat 0
 """
 
 from __future__ import annotations

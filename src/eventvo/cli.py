@@ -346,7 +346,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
     trainer = Trainer(config, resume=args.resume, progress=not args.no_progress)
     result = trainer.fit()
     if trainer.ctx.is_main:
-        print(f"trained {result.step} steps ({result.steps_per_s:.3g} steps/s this session, {result.skipped} skipped); "
+        print(f"trained {result.step} steps ({result.steps_per_s:.3g} steps/s in this run, {result.skipped} skipped); "
               f"checkpoint {result.checkpoint}")
     return 0
 

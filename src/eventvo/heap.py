@@ -5,7 +5,7 @@ glibc serves allocations above its mmap threshold (dynamic, at most 32 MB) with 
 from ``mmap`` and returns them on free, so every large tensor made again on every update faults
 its pages in again: at the paper's setting, where one update's activations are (E ~ 40k, 384)
 float32 (~60 MB each), that was a third of the update operator's time on a CPU
-(docs/benchmarks.md, "Session 9"). With mmap off and trimming at 2 GB, freed blocks are reused
+(docs/benchmarks.md, "VO engine: the paper's setting"). With mmap off and trimming at 2 GB, freed blocks are reused
 instead. The price: the resident memory stays at its high-water mark until the process exits.
 """
 
@@ -46,7 +46,7 @@ class RowBuffer:
     For records kept for a whole run (a tracker's final poses and map points). Kept as one small
     array each, they sat between the large short-lived blocks of every update and fragmented the
     heap: the resident memory grew by 25-85 MB per 500 kept frames for under 300 kB of records
-    (docs/benchmarks.md, "Session 11"). One block per doubling does not.
+    (docs/benchmarks.md, "VO engine: memory over a long run"). One block per doubling does not.
 
     Args:
         width: values per row.

@@ -107,7 +107,7 @@ class Patchifier(nn.Module):
             method = cfg.sampling.train_method if self.training else cfg.sampling.method
 
         # oneDNN's convolutions with few channels run 20-30 % faster on channels-last inputs
-        # (docs/benchmarks.md, "Session 10"); the values differ only by rounding.
+        # (docs/design.md, "Network"); the values differ only by rounding.
         voxel = voxel.contiguous(memory_format=torch.channels_last)
         fmap = self.fnet(voxel) / FEATURE_SCALE
         ctx = self.inet(voxel) / FEATURE_SCALE

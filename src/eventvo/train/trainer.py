@@ -114,7 +114,7 @@ class TrainResult:
         step: steps done in total (resumed ones included).
         checkpoint: the last checkpoint written.
         metrics: the last logged metrics.
-        steps_per_s: mean speed of this session.
+        steps_per_s: mean speed of this run (since its start or resume).
         skipped: steps whose gradient was not finite (no parameter update).
     """
 
