@@ -3,6 +3,8 @@
 import subprocess
 import sys
 
+import h5py
+import numpy as np
 import pytest
 
 import eventvo
@@ -27,10 +29,22 @@ def test_top_level_names_are_the_defining_modules_objects():
         Tracker, VOConfig, load_model, track_file)
 
 
-@pytest.mark.parametrize("args", [None, ["--version"], ["--help"], ["info", "{tmp}/events.txt"]])
-def test_light_paths_do_not_load_torch(args, tmp_path):
-    """``import eventvo``, ``eventvo --help``/``--version`` and ``eventvo info`` start without torch."""
-    (tmp_path / "events.txt").write_text("".join(f"{i * 1e-4:.6f} {i % 7} {i % 5} {i % 2}\n" for i in range(100)))
+@pytest.mark.parametrize("args, unloaded", [
+    (None, ("torch", "numba")),
+    (["--version"], ("torch", "numba")),
+    (["--help"], ("torch", "numba")),
+    (["info", "{tmp}/events.txt"], ("torch",)),  # the text parser is a numba kernel
+    (["info", "{tmp}/events.h5"], ("torch", "numba")),
+])
+def test_light_paths_do_not_load_torch(args, unloaded, tmp_path):
+    """``import eventvo``, ``eventvo --help``/``--version`` and ``eventvo info`` start without
+    torch (and, but for the text parser, without numba)."""
+    n = 100
+    (tmp_path / "events.txt").write_text("".join(f"{i * 1e-4:.6f} {i % 7} {i % 5} {i % 2}\n" for i in range(n)))
+    with h5py.File(tmp_path / "events.h5", "w") as f:
+        for key, values in (("x", np.arange(n) % 7), ("y", np.arange(n) % 5), ("t", np.arange(n) * 100),
+                            ("p", np.arange(n) % 2)):
+            f[f"events/{key}"] = values
     run = "" if args is None else (
         "import contextlib, io\n"
         "with contextlib.redirect_stdout(io.StringIO()):\n"
@@ -39,5 +53,5 @@ def test_light_paths_do_not_load_torch(args, tmp_path):
         "    except SystemExit as exc:\n"
         "        assert exc.code == 0\n"
     )
-    code = f"import sys\nimport eventvo, eventvo.cli\n{run}assert 'torch' not in sys.modules, 'torch loaded'\n"
+    code = f"import sys\nimport eventvo, eventvo.cli\n{run}assert not {{*{unloaded!r}}} & set(sys.modules), sorted(sys.modules)\n"
     subprocess.run([sys.executable, "-c", code], check=True, timeout=120)

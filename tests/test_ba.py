@@ -171,6 +171,7 @@ def test_one_step_equals_dense_normal_equations(dense_system, pose_damping, pose
     torch.testing.assert_close(patches[:, :, 2], ref_d, atol=1e-10, rtol=1e-9)
 
 
+@pytest.mark.slow
 def test_gradients_match_finite_differences():
     problem = make_problem(frames=3, per_frame=3, reach=1)
     poses0, patches0 = perturb(problem, 1, 3)

@@ -117,6 +117,7 @@ def test_shards_merge_into_the_single_run_report(single, bench, tmp_path):
     assert (tmp_path / "merged" / "plots" / "summary.png").is_file()
 
 
+@pytest.mark.slow
 def test_parallel_jobs_give_the_same_trials(single, root, tmp_path):
     out, _ = single
     one = bm.make_benchmark("simulated", root, [SIMS[0].name], trials=2, config=CONFIG)

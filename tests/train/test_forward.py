@@ -146,6 +146,7 @@ def test_direct_mode_far_edges_train_the_flow_only_within_reach(batch, far_px):
     assert r.norm(dim=-1).median() > 0.3 * far_px
 
 
+@pytest.mark.slow
 def test_direct_mode_learns_on_one_batch(batch):
     """The correspondence objective is learnable: 40 AdamW steps on one clip reduce the flow loss."""
     from eventvo.train import LossConfig, devo_loss
@@ -162,6 +163,7 @@ def test_direct_mode_learns_on_one_batch(batch):
     assert sum(losses[-5:]) / 5 < 0.6 * sum(losses[:5]) / 5, losses
 
 
+@pytest.mark.slow
 def test_confidence_loss_fits_the_confidences_to_the_residuals(batch):
     """With the confidence loss alone, 60 steps on one clip give the edges that end far from the
     truth clearly lower confidences than those that end close, which they did not have before.
