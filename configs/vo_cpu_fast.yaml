@@ -16,6 +16,7 @@ init_updates: 12
 motion_probe_px: 2.0
 depth_init_frames: 3
 ba_iterations: 2
+ba_rules: training
 final_updates: 12
 ba_lambda: 0.0001
 normalization: std

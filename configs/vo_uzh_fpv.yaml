@@ -8,7 +8,7 @@ optimization_window: 10
 patch_lifetime: 13
 keyframe_threshold: 5.0
 keyframe_index: 4
-removed_pose: neighbours
+removed_pose: previous
 motion_model: damped_linear
 motion_damping: 0.5
 init_frames: 8
@@ -16,6 +16,7 @@ init_updates: 12
 motion_probe_px: 2.0
 depth_init_frames: 3
 ba_iterations: 2
+ba_rules: official
 final_updates: 12
 ba_lambda: 0.0001
 normalization: std

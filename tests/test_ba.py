@@ -2,12 +2,13 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import pytest
 import torch
 
-from eventvo.ba import bundle_adjust
+from eventvo.ba import OFFICIAL_INFERENCE_RULES, TRAINING_RULES, BARules, bundle_adjust
 from eventvo.geometry import se3_exp, se3_inverse, se3_log, se3_compose, se3_retr, transform
 
 HEIGHT, WIDTH = 60, 80
@@ -166,7 +167,7 @@ def test_one_step_equals_dense_normal_equations(dense_system, pose_damping, pose
     ref_d = patches0[:, :, 2] + dz.reshape(1, m, 1, 1)
 
     poses, patches = run(problem, poses0, patches0, weight=weight, t0=t0, t1=t1, iterations=1,
-                         pose_damping=pose_damping, pose_lm=pose_lm)
+                         rules=BARules(pose_damping=pose_damping, pose_lm=pose_lm))
     torch.testing.assert_close(poses, ref_poses, atol=1e-10, rtol=1e-9)
     torch.testing.assert_close(patches[:, :, 2], ref_d, atol=1e-10, rtol=1e-9)
 
@@ -210,7 +211,7 @@ def test_failed_cholesky_gives_no_update(structure_only, grad):
     # all weights zero and no pose damping: the Schur complement is exactly 0
     poses, patches = bundle_adjust(
         poses0, patches0, problem.intrinsics, problem.target, weight, 0.0, problem.ii, problem.jj,
-        problem.kk, 1, 4, BOUNDS, pose_damping=0.0, pose_lm=0.0, structure_only=structure_only,
+        problem.kk, 1, 4, BOUNDS, rules=BARules(pose_damping=0.0, pose_lm=0.0), structure_only=structure_only,
     )
     assert torch.equal(poses, poses0) and torch.equal(patches, patches0)
     if not grad:
@@ -289,7 +290,7 @@ def test_gated_edges_are_ignored():
 
     # and the gates are real: a larger max_residual / margin lets those edges in
     looser = bundle_adjust(poses, patches, intrinsics, target, weight, 1e-4, ii, jj, kk, 2, 6,
-                           BOUNDS, max_residual=1e4, margin=1e3)
+                           BOUNDS, rules=BARules(max_residual=1e4, margin=1e3))
     assert not torch.allclose(looser[0], ref[0])
 
 
@@ -313,7 +314,7 @@ def test_inverse_depths_are_clamped(sign, bound):
     weight = torch.ones(1, problem.ii.shape[0], 2, dtype=torch.float64)
     _, patches = bundle_adjust(
         problem.poses, patches0, problem.intrinsics, target, weight, 1e-4, problem.ii, problem.jj,
-        problem.kk, 1, 4, BOUNDS, structure_only=True, iterations=1, max_residual=1e4,
+        problem.kk, 1, 4, BOUNDS, structure_only=True, iterations=1, rules=BARules(max_residual=1e4),
     )
     assert patches[0, 0, 2].eq(bound).all()
     assert (patches[..., 2, :, :] >= 1e-3).all() and (patches[..., 2, :, :] <= 10).all()
@@ -365,3 +366,80 @@ def test_numba_step_matches_the_torch_path(dtype, tol, t0, t1, structure_only, p
     torch.testing.assert_close(fast[1], slow[1].detach(), rtol=tol, atol=tol)
     moved = (fast[1] - patches).abs().amax() if structure_only else (fast[0] - poses).abs().amax()
     assert moved > 1e-4  # the systems were not empty
+
+
+def targets_of_depths(problem: Problem, disp: torch.Tensor) -> torch.Tensor:
+    """(1, E, 2) exact targets of a scene whose patch centres have inverse depths ``disp`` (M,)."""
+    truth = problem.patches.clone()
+    truth[:, :, 2] = disp.to(truth.dtype)[None, :, None, None]
+    coords, _ = transform(problem.poses, truth, problem.intrinsics, problem.ii, problem.jj, problem.kk)
+    return coords[:, :, 1, 1]
+
+
+@pytest.mark.parametrize("true_disp,expected", [(25.0, 1.0), (-0.05, 1e-4)])
+def test_official_rules_reset_and_floor_the_inverse_depths(true_disp, expected):
+    """The official inference kernel: an updated inverse depth above 20 becomes 1.0, one below
+    1e-4 becomes 1e-4; the others are the plain update."""
+    problem = make_problem(frames=4, per_frame=4, reach=2)
+    disp = problem.patches[0, :, 2, 1, 1].clone()
+    disp[:2] = true_disp  # patches 0 and 1 are that near / beyond infinity: one step takes them there
+    target = targets_of_depths(problem, disp)
+    weight = torch.ones(1, problem.ii.shape[0], 2, dtype=torch.float64)
+    rules = dataclasses.replace(OFFICIAL_INFERENCE_RULES, max_residual=1e4, margin=1e4)
+    args = (problem.poses, problem.patches, problem.intrinsics, target, weight, 1e-4, problem.ii, problem.jj,
+            problem.kk, 1, 4, None)
+    _, patches = bundle_adjust(*args, structure_only=True, iterations=1, rules=rules)
+    # the same step without any limit: the raw update the rules act on
+    free = dataclasses.replace(rules, reset_disp=float("inf"), min_disp=-float("inf"))
+    _, raw = bundle_adjust(*args, structure_only=True, iterations=1, rules=free)
+    assert (raw[0, :2, 2] > 20).all() if true_disp > 20 else (raw[0, :2, 2] < 1e-4).all()
+    assert patches[0, :2, 2].eq(expected).all()
+    torch.testing.assert_close(patches[:, 2:], raw[:, 2:], rtol=0, atol=0)
+
+
+def test_official_rules_bound_the_image_by_the_principal_point():
+    """With the official rules the image is 2 cx x 2 cy (the first frame's principal point), the
+    residual gate 128 px: the same as passing those bounds and gates explicitly."""
+    problem = make_problem(frames=5, per_frame=8, reach=2)
+    poses0, patches0 = perturb(problem, 1, 5)
+    intrinsics = problem.intrinsics.clone()
+    intrinsics[..., 2:] = torch.tensor([23.0, 25.0], dtype=intrinsics.dtype)  # 2 cx, 2 cy != BOUNDS
+    patches0[:, :6, 0] += 72.0  # centres beyond 2 cx + 64 but within WIDTH + 64 in some frames
+    target = problem.target.clone()
+    target[:, :9] += 150.0  # between the official gate (128) and the training one (250)
+    weight = torch.ones(1, problem.ii.shape[0], 2, dtype=torch.float64)
+    args = (poses0, patches0, intrinsics, target, weight, 1e-4, problem.ii, problem.jj, problem.kk, 1, 5)
+    explicit = dataclasses.replace(OFFICIAL_INFERENCE_RULES, principal_point_bounds=False)
+    official = bundle_adjust(*args, None, rules=OFFICIAL_INFERENCE_RULES)
+    torch.testing.assert_close(official, bundle_adjust(*args, (50.0, 46.0), rules=explicit), rtol=0, atol=0)
+    other = bundle_adjust(*args, BOUNDS, rules=explicit)
+    assert not torch.allclose(official[0], other[0])
+    training_gate = bundle_adjust(*args, (50.0, 46.0), rules=dataclasses.replace(explicit, max_residual=250.0))
+    assert not torch.allclose(official[0], training_gate[0])
+
+
+@pytest.mark.parametrize("dtype,tol", [(torch.float64, 1e-9), (torch.float32, 2e-4)])
+def test_numba_step_matches_the_torch_path_with_the_official_rules(dtype, tol):
+    """The numba kernels and the torch ops apply the official rules alike (depth reset and floor,
+    principal-point bounds, 128 px gate)."""
+    problem = make_problem(seed=4, dtype=dtype)
+    disp = problem.patches[0, :, 2, 1, 1].clone()
+    disp[40:44], disp[50:54] = 25.0, -0.05  # one step takes these past 20 and below 1e-4
+    target = targets_of_depths(problem, disp)
+    poses, patches = perturb(problem, 1, 7, seed=6)
+    intrinsics = problem.intrinsics.clone()
+    intrinsics[..., 2:] += torch.tensor([-8.0, 3.0], dtype=dtype)
+    target[:, :7] += 100.0  # residual gate
+    patches[:, :3, 0] += 40.0  # bounds
+    weight = torch.rand(1, problem.ii.shape[0], 2, generator=torch.Generator().manual_seed(3), dtype=dtype)
+    args = (intrinsics, target, weight, 1e-4, problem.ii, problem.jj, problem.kk, 2, 7, None)
+    fast = bundle_adjust(poses, patches, *args, rules=OFFICIAL_INFERENCE_RULES, iterations=1)
+    slow = bundle_adjust(poses.clone().requires_grad_(), patches, *args, rules=OFFICIAL_INFERENCE_RULES, iterations=1)
+    torch.testing.assert_close(fast[0], slow[0].detach(), rtol=tol, atol=tol)
+    torch.testing.assert_close(fast[1], slow[1].detach(), rtol=tol, atol=tol)
+    assert (fast[1][0, :, 2] == 1.0).any() and (fast[1][0, :, 2] == 1e-4).any()  # both rules acted
+
+
+def test_training_rules_are_the_default():
+    assert TRAINING_RULES == BARules() and TRAINING_RULES.max_residual == 250.0
+    assert (TRAINING_RULES.min_disp, TRAINING_RULES.max_disp) == (1e-3, 10.0)

@@ -23,6 +23,7 @@ of the torch path was its per-op overhead.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import NamedTuple
 
 import numba
@@ -48,16 +49,11 @@ def bundle_adjust(
     kk: Tensor,
     t0: int,
     t1: int,
-    bounds: tuple[float, float],
+    bounds: tuple[float, float] | None,
     *,
     iterations: int = 2,
     structure_only: bool = False,
-    pose_damping: float = 1.0,
-    pose_lm: float = 1e-4,
-    max_residual: float = 250.0,
-    margin: float = 64.0,
-    min_disp: float = 1e-3,
-    max_disp: float = 10.0,
+    rules: BARules | None = None,
 ) -> tuple[Tensor, Tensor]:
     """Gauss-Newton bundle adjustment over poses in ``[t0, t1)`` and the touched patch depths.
 
@@ -72,17 +68,13 @@ def bundle_adjust(
         ii, jj, kk: (E,) int64 source frame, target frame and patch of each edge.
         t0, t1: the poses of frames ``t0 <= f < t1`` are optimised, all others fixed;
             ``t0 >= 1`` unless no pose is optimised (the first frame anchors the gauge).
-        bounds: (height, width) of the image at feature resolution.
+        bounds: (height, width) of the image at feature resolution, px; unused (may be None)
+            when ``rules.principal_point_bounds``.
         iterations: Gauss-Newton iterations (2 per network update in DEVO).
         structure_only: optimise the inverse depths only, all poses fixed.
-        pose_damping: constant added to the diagonal of the Schur complement (the paper's
-            inference BA uses 1.0, its training BA 10.0).
-        pose_lm: multiplicative (Levenberg-Marquardt) damping of that diagonal.
-        max_residual: edges whose residual norm (px) is not below this are ignored.
-        margin: edges whose reprojected centre lies more than this (px) outside the image are
-            ignored; so are edges whose centre is not valid in frame ``jj`` (its depth there
-            not above 0.2 times its depth in frame ``ii``, see :mod:`eventvo.geometry.projective`).
-        min_disp, max_disp: updated inverse depths are clamped to this range.
+        rules: which edges count, the damping of the pose system and the range of the inverse
+            depths (default: :data:`TRAINING_RULES`; the tracker with the paper's weights uses
+            :data:`OFFICIAL_INFERENCE_RULES`).
 
     Returns:
         ``(poses, patches)``: new tensors of the input shapes (the inputs are not modified, so
@@ -99,8 +91,14 @@ def bundle_adjust(
     graph = _Graph.build(ii, jj, kk, poses.shape[1])
     if isinstance(lmbda, Tensor):
         lmbda = torch.broadcast_to(lmbda, (patches.shape[0], patches.shape[1]))[:, graph.kx]
-    opts = _Options(t0, 0 if structure_only else t1 - t0, bounds, pose_damping, pose_lm,
-                    max_residual, margin, min_disp, max_disp)
+    rules = TRAINING_RULES if rules is None else rules
+    if rules.principal_point_bounds:
+        # the official kernel reads the first frame's intrinsics for every edge
+        cx, cy = (float(v) for v in intrinsics[0, 0, 2:4])
+        bounds = (2.0 * cy, 2.0 * cx)
+    elif bounds is None:
+        raise ValueError("bounds (height, width) are required unless rules.principal_point_bounds")
+    opts = _Options(t0, 0 if structure_only else t1 - t0, bounds, rules)
     tensors = (poses, patches, intrinsics, target, weight) + ((lmbda,) if isinstance(lmbda, Tensor) else ())
     if numba_applies(*tensors, dtypes=(torch.float32, torch.float64)):
         index = _NumbaIndex.build(graph, opts)
@@ -110,6 +108,54 @@ def bundle_adjust(
     for _ in range(iterations):
         poses, patches = _step(poses, patches, intrinsics, target, weight, lmbda, graph, opts)
     return poses, patches
+
+
+@dataclass(frozen=True)
+class BARules:
+    """The rules of one bundle adjustment: which edges count, how the pose system is damped and
+    how the updated inverse depths are kept in range.
+
+    Attributes:
+        max_residual: edges whose residual norm (px) is not below this are ignored.
+        margin: edges whose reprojected centre lies more than this (px) outside the image are
+            ignored; so are edges whose centre is not valid in frame ``jj`` (its depth there not
+            above 0.2 times its depth in frame ``ii``, see :mod:`eventvo.geometry.projective`).
+        principal_point_bounds: the image extends to twice the principal point of the first
+            frame (``2 cx`` by ``2 cy``, as the official inference kernel assumes) instead of the
+            ``bounds`` given to :func:`bundle_adjust`.
+        pose_damping: constant added to the diagonal of the Schur complement (the paper's
+            inference BA uses 1.0, its training BA 10.0).
+        pose_lm: multiplicative (Levenberg-Marquardt) damping of that diagonal.
+        reset_disp: an updated inverse depth above this is reset to 1.0 (before the clamp).
+        min_disp, max_disp: updated inverse depths are then clamped to this range.
+    """
+
+    max_residual: float = 250.0
+    margin: float = 64.0
+    principal_point_bounds: bool = False
+    pose_damping: float = 1.0
+    pose_lm: float = 1e-4
+    reset_disp: float = math.inf
+    min_disp: float = 1e-3
+    max_disp: float = 10.0
+
+
+#: The rules of the paper's training BA (DEVO's Python ``BA``): residual gate 250 px, image bounds
+#: from the feature map's size, inverse depths clamped to [1e-3, 10] (pass ``pose_damping`` 10 as
+#: training does; 1.0 is the inference value).
+TRAINING_RULES = BARules()
+
+#: The rules of the official tracker's BA (DEVO's CUDA ``fastba``, which the tracker calls): an
+#: edge counts only if its residual is below 128 px and its centre within 64 px of the
+#: ``2 cx`` x ``2 cy`` image; inverse depths above 20 are reset to 1.0 and all kept >= 1e-4.
+OFFICIAL_INFERENCE_RULES = BARules(max_residual=128.0, principal_point_bounds=True, reset_disp=20.0,
+                                   min_disp=1e-4, max_disp=math.inf)
+
+
+def _new_disps(disp: Tensor, rules: BARules) -> Tensor:
+    """Updated inverse depths after ``rules``: reset above ``reset_disp``, then clamped."""
+    disp = torch.where(disp > rules.reset_disp, torch.ones_like(disp), disp)
+    return disp.clamp(rules.min_disp, rules.max_disp)
 
 
 class _Graph(NamedTuple):
@@ -157,13 +203,8 @@ class _NumbaIndex(NamedTuple):
 class _Options(NamedTuple):
     t0: int  # first optimised frame
     n: int  # number of optimised frames (0: depths only)
-    bounds: tuple[float, float]
-    pose_damping: float
-    pose_lm: float
-    max_residual: float
-    margin: float
-    min_disp: float
-    max_disp: float
+    bounds: tuple[float, float]  # (height, width), px
+    rules: BARules
 
 
 def _check_inputs(
@@ -193,10 +234,10 @@ def _edge_mask(centre: Tensor, residual: Tensor, valid: Tensor, opts: _Options) 
     """(B, E) bool: the edges that enter the normal equations (valid, near the image, small
     residual)."""
     height, width = opts.bounds
-    margin = opts.margin
+    margin = opts.rules.margin
     x, y = centre.detach().unbind(dim=-1)
     inside = (x > -margin) & (y > -margin) & (x < width + margin) & (y < height + margin)
-    return valid & inside & (residual.detach().norm(dim=-1) < opts.max_residual)
+    return valid & inside & (residual.detach().norm(dim=-1) < opts.rules.max_residual)
 
 
 def _window_index(frames: Tensor, t0: int, n: int) -> Tensor:
@@ -294,7 +335,7 @@ def _step(
     rows = patches[:, graph.kx]  # (B, m, 3, P, P)
     old = rows[:, :, 2]
     new = old + torch.where(ok[:, None], dz, torch.zeros_like(dz))[..., None, None]
-    new = torch.where(ok[:, None, None, None], new.clamp(opts.min_disp, opts.max_disp), old)
+    new = torch.where(ok[:, None, None, None], _new_disps(new, opts.rules), old)
     patches = patches.index_copy(1, graph.kx, torch.cat([rows[:, :, :2], new[:, :, None]], dim=2))
     if dx is not None:
         t0, t1 = opts.t0, opts.t0 + opts.n
@@ -371,10 +412,11 @@ def _step_numba(
     small = small_angle_sq(poses.dtype)
     for e in range(b):
         if not _solve_kernel(bmat[e], emat[e], v[e], c_blk[e], u[e], np.ascontiguousarray(lam[e]),
-                             opts.pose_damping, opts.pose_lm, n, dx[e], dz[e]):
+                             opts.rules.pose_damping, opts.rules.pose_lm, n, dx[e], dz[e]):
             continue
         depth = new_patches[e, kx, 2] + dz[e][:, None, None]
-        new_patches[e, kx, 2] = np.clip(depth, opts.min_disp, opts.max_disp)
+        depth = np.where(depth > opts.rules.reset_disp, np.ones_like(depth), depth)
+        new_patches[e, kx, 2] = np.clip(depth, opts.rules.min_disp, opts.rules.max_disp)
         if n:
             se3_retract(new_poses[e, opts.t0 : opts.t0 + n], dx[e], small)
     return torch.from_numpy(new_poses), torch.from_numpy(new_patches)
@@ -413,7 +455,7 @@ def _normal_equations_numba(
     for e in range(b):
         pair_motions(pose_a[e], index.pi, index.pj, rot[e], trans[e])
         _linearise_kernel(centres[e], intr[e], tgt[e], wgt[e], *edges, index.il, index.jl, rot[e], trans[e], n,
-                          float(height), float(width), float(opts.margin), float(opts.max_residual),
+                          float(height), float(width), float(opts.rules.margin), float(opts.rules.max_residual),
                           hjj[e], emat[e], v[e], c_blk[e], u[e])
         if n:
             _pose_block_kernel(hjj[e], rot[e], trans[e], index.pil, index.pjl, n, bmat[e])
@@ -642,8 +684,8 @@ def _solve(system: _System, lmbda: float | Tensor,
     eq = system.e * q[:, None, :]
     s = system.b - eq @ system.e.transpose(1, 2)
     y = system.v - eq @ system.u[..., None]
-    s = s + torch.diag_embed(opts.pose_damping
-                             + opts.pose_lm * torch.diagonal(s, dim1=-2, dim2=-1))
+    s = s + torch.diag_embed(opts.rules.pose_damping
+                             + opts.rules.pose_lm * torch.diagonal(s, dim1=-2, dim2=-1))
     dx, ok = _solve_spd(s, y)
     dz = q * (system.u - (system.e.transpose(1, 2) @ dx)[..., 0])
     ok = ok & torch.isfinite(dz).all(dim=-1)

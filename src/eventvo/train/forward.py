@@ -38,7 +38,7 @@ from typing import NamedTuple
 import torch
 from torch import Tensor, nn
 
-from ..ba import bundle_adjust
+from ..ba import BARules, bundle_adjust
 from ..geometry.lie import se3_identity, se3_inverse
 from ..geometry.projective import transform
 from ..model.encoders import feature_size
@@ -249,7 +249,8 @@ class UnrolledDEVO(nn.Module):
             target = coords[:, :, c, c] + delta.float()
             est, patches = bundle_adjust(
                 est, patches, intr, target, weight.float(), cfg.ba_lambda, ii, jj, kk, 1, n, (h, w),
-                iterations=cfg.ba_iterations, structure_only=structure_only, pose_damping=cfg.ba_pose_damping,
+                iterations=cfg.ba_iterations, structure_only=structure_only,
+                rules=BARules(pose_damping=cfg.ba_pose_damping),
             )
 
             gap = (ii - jj).abs()

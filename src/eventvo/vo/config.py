@@ -24,6 +24,10 @@ MOTION_MODELS = ("damped_linear", "static")
 #: How frames removed by the keyframe test get their final pose: relative to the interpolation of
 #: both ``neighbours``, or to the ``previous`` frame only (DEVO); see :mod:`eventvo.vo.history`.
 REMOVED_POSES = ("neighbours", "previous")
+#: Rules of the tracker's bundle adjustment: ``official`` (those of DEVO's inference kernel, which
+#: the official weights were evaluated with) or ``training`` (those of the training BA); see
+#: :data:`eventvo.ba.OFFICIAL_INFERENCE_RULES` and :data:`eventvo.ba.TRAINING_RULES`.
+BA_RULES = ("official", "training")
 
 
 @dataclass
@@ -50,6 +54,8 @@ class VOConfig:
         depth_init_frames: after initialisation, a new frame's patch inverse depths start at the
             median over this many previous frames.
         ba_iterations: Gauss-Newton iterations per update.
+        ba_rules: which edges BA uses and how it keeps inverse depths in range, one of
+            :data:`BA_RULES`.
         final_updates: updates run by :meth:`~eventvo.vo.Tracker.finish` when the stream ends, so
             that the newest frames (optimised only once or twice so far) converge like the others.
         ba_lambda: damping of the depth block of BA.
@@ -75,7 +81,7 @@ class VOConfig:
     patch_lifetime: int = 13
     keyframe_threshold: float = 15.0
     keyframe_index: int = 4
-    removed_pose: str = "neighbours"
+    removed_pose: str = "previous"
     motion_model: str = "damped_linear"
     motion_damping: float = 0.5
     init_frames: int = 8
@@ -83,6 +89,7 @@ class VOConfig:
     motion_probe_px: float = 2.0
     depth_init_frames: int = 3
     ba_iterations: int = 2
+    ba_rules: str = "official"
     final_updates: int = 12
     ba_lambda: float = 1e-4
     normalization: str = "std"
@@ -115,6 +122,8 @@ class VOConfig:
             )
         if self.removed_pose not in REMOVED_POSES:
             raise ConfigError(f"removed_pose: unknown rule {self.removed_pose!r}; choose one of {', '.join(REMOVED_POSES)}")
+        if self.ba_rules not in BA_RULES:
+            raise ConfigError(f"ba_rules: unknown rules {self.ba_rules!r}; choose one of {', '.join(BA_RULES)}")
         if self.motion_model not in MOTION_MODELS:
             raise ConfigError(f"motion_model: unknown model {self.motion_model!r}; choose one of {', '.join(MOTION_MODELS)}")
         if self.normalization not in NORMALIZATIONS:
@@ -165,7 +174,8 @@ _PAPER = VOConfig()
 #: half the image interval; ``cpu-fast``: the compact network's CPU setting (24 patches per frame,
 #: patch lifetime 8, removal window 10, optimisation window 8: a few thousand edges per update
 #: instead of ~40,000, and still tolerant of the flow errors a network makes; see docs/design.md,
-#: "VO engine").
+#: "VO engine"), with the training BA's rules and removed frames placed between both neighbours,
+#: the setting its accuracy was measured with).
 PRESETS: dict[str, VOConfig] = {
     "paper": _PAPER,
     "rpg": dataclasses.replace(_PAPER, keyframe_threshold=5.0),
@@ -178,6 +188,8 @@ PRESETS: dict[str, VOConfig] = {
         removal_window=10,
         optimization_window=8,
         patch_lifetime=8,
+        removed_pose="neighbours",
+        ba_rules="training",
     ),
 }
 
@@ -194,4 +206,4 @@ def load_vo_config(spec: str | Path) -> VOConfig:
     return load_yaml(VOConfig, path)
 
 
-__all__ = ["MOTION_MODELS", "PRESETS", "REMOVED_POSES", "VOConfig", "load_vo_config"]
+__all__ = ["BA_RULES", "MOTION_MODELS", "PRESETS", "REMOVED_POSES", "VOConfig", "load_vo_config"]

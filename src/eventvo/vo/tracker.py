@@ -32,7 +32,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from ..ba import bundle_adjust
+from ..ba import OFFICIAL_INFERENCE_RULES, TRAINING_RULES, bundle_adjust
 from ..errors import InputError, TrackingError
 from ..events.calibration import Calibration
 from ..events.container import EventArray
@@ -180,6 +180,7 @@ class Tracker:
             [cam.fx, cam.fy, cam.cx - self._crop, cam.cy], dtype=torch.float32, device=self.device
         ) / 4.0
         self.bounds = feature_size(*self.image_size)
+        self._ba_rules = OFFICIAL_INFERENCE_RULES if cfg.ba_rules == "official" else TRAINING_RULES
         self.history = PoseHistory(neighbours=cfg.removed_pose == "neighbours")
         self.stats = TrackerStats()
         self.reports: collections.deque[Report] = collections.deque(maxlen=MAX_REPORTS)
@@ -330,12 +331,17 @@ class Tracker:
         return "tracking" if self._initialized else "initializing"
 
     def _initial_depths(self, count: int) -> Tensor:
-        """(count, 1, 1) inverse depths of a new frame's patches."""
+        """(count, 1, 1) inverse depths of a new frame's patches: uniform in [0, 1) before
+        initialisation, the median of the last frames' afterwards.
+
+        The uniforms are drawn for every frame, as the official tracker does, so that the
+        generator, and with it every later patch sampling, stays in step with it."""
         g, cfg = self.graph, self.config
+        uniform = torch.rand(count, 1, 1, generator=self._generator, device=self.device)
         if self._initialized:
             first = max(g.n - cfg.depth_init_frames, 0)
             return torch.median(g.patches[first * g.M : g.n * g.M, 2]).expand(count, 1, 1)
-        return torch.rand(count, 1, 1, generator=self._generator, device=self.device)
+        return uniform
 
     def _predict(self) -> Tensor:
         g, cfg = self.graph, self.config
@@ -385,7 +391,7 @@ class Tracker:
         t0 = 1 if everything else max(g.n - cfg.optimization_window, 1)
         new_poses, new_patches = bundle_adjust(
             poses, patches, intrinsics, target[None], weight[None], cfg.ba_lambda, g.ii, g.jj, g.kk,
-            t0, g.n, self.bounds, iterations=cfg.ba_iterations,
+            t0, g.n, self.bounds, iterations=cfg.ba_iterations, rules=self._ba_rules,
         )
         problem = "all flow revisions were invalid" if bad == delta.shape[0] else self._diverged(new_poses, new_patches, t0)
         if problem is None:
