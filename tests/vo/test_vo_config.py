@@ -20,6 +20,8 @@ def test_paper_defaults():
     assert (c.keyframe_threshold, c.keyframe_index, c.motion_model, c.motion_damping) == (15.0, 4, "damped_linear", 0.5)
     assert (c.init_frames, c.init_updates, c.motion_probe_px, c.min_nonzero) == (8, 12, 2.0, 0.02)
     assert (c.ba_iterations, c.ba_lambda, c.normalization) == (2, 1e-4, "std")
+    # the official tracker's BA and removed-frame rules
+    assert (c.ba_rules, c.removed_pose) == ("official", "previous")
 
 
 def test_per_dataset_presets():
@@ -29,6 +31,7 @@ def test_per_dataset_presets():
     assert PRESETS["eds"] == dataclasses.replace(VOConfig(), keyframe_threshold=25.0, window_scale=0.5)
     fast = PRESETS["cpu-fast"]
     assert fast.patches_per_frame % 4 == 0 and fast.capacity < VOConfig().capacity
+    assert (fast.ba_rules, fast.removed_pose) == ("training", "neighbours")
 
 
 @pytest.mark.parametrize("name", sorted(PRESETS))
@@ -54,7 +57,7 @@ def test_yaml_overrides_fields(tmp_path):
 
 @pytest.mark.parametrize("bad", [
     {"patch_lifetime": 0}, {"motion_model": "constant"}, {"normalization": "max"}, {"sampling": "best"},
-    {"init_frames": 4}, {"motion_damping": 1.5}, {"removed_pose": "nearest"}, {"window_ms": 0},
+    {"init_frames": 4}, {"motion_damping": 1.5}, {"removed_pose": "nearest"}, {"ba_rules": "fast"}, {"window_ms": 0},
     {"patches_per_frame": 2.5}, {"max_step": -1}, {"final_updates": -1},
 ])
 def test_invalid_values_are_config_errors(bad):
