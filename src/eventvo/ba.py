@@ -14,6 +14,8 @@ are accumulated with ``index_add`` over edges, the depth block C is diagonal, so
 solved from the dense Schur complement ``S = B - E C^-1 E^T`` by Cholesky and the depths follow
 by back-substitution. Everything stays on the autograd graph: gradients reach ``target``,
 ``weight``, ``lmbda`` and the initial poses and patches (training back-propagates through it).
+The rules that differ between DEVO's training BA and its inference kernel (residual gate,
+image bounds, depth range, damping) are one explicit parameter, :class:`BARules`.
 When no gradient is needed (the tracker) on a CPU, numba kernels run the whole iteration instead:
 one pass over the edges for the normal equations, the Schur solve and the retraction (the same
 values up to rounding, tested against the torch path), because at the tracker's sizes the cost
@@ -35,79 +37,6 @@ from .geometry.kernels import move_point, pair_motions, pixel, se3_retract
 from .geometry.lie import se3_adjoint, se3_retr, small_angle_sq
 from .geometry.projective import MIN_DEPTH, PROJ_MIN_DEPTH, relative_poses, transform
 from .kernels import index_array, numba_applies
-
-
-def bundle_adjust(
-    poses: Tensor,
-    patches: Tensor,
-    intrinsics: Tensor,
-    target: Tensor,
-    weight: Tensor,
-    lmbda: float | Tensor,
-    ii: Tensor,
-    jj: Tensor,
-    kk: Tensor,
-    t0: int,
-    t1: int,
-    bounds: tuple[float, float] | None,
-    *,
-    iterations: int = 2,
-    structure_only: bool = False,
-    rules: BARules | None = None,
-) -> tuple[Tensor, Tensor]:
-    """Gauss-Newton bundle adjustment over poses in ``[t0, t1)`` and the touched patch depths.
-
-    Args:
-        poses: (B, N, 7) world-to-camera poses ``tx ty tz qx qy qz qw``.
-        patches: (B, M, 3, P, P) patches (x, y, inverse depth) at feature resolution.
-        intrinsics: (B, N, 4) fx fy cx cy at feature resolution.
-        target: (B, E, 2) target position (px) of each edge's patch centre in frame ``jj``.
-        weight: (B, E, 2) non-negative confidence of each target coordinate.
-        lmbda: damping added to the depth block: a float or a tensor broadcastable to (B, M)
-            (one value per patch, gathered at the touched patches).
-        ii, jj, kk: (E,) int64 source frame, target frame and patch of each edge.
-        t0, t1: the poses of frames ``t0 <= f < t1`` are optimised, all others fixed;
-            ``t0 >= 1`` unless no pose is optimised (the first frame anchors the gauge).
-        bounds: (height, width) of the image at feature resolution, px; unused (may be None)
-            when ``rules.principal_point_bounds``.
-        iterations: Gauss-Newton iterations (2 per network update in DEVO).
-        structure_only: optimise the inverse depths only, all poses fixed.
-        rules: which edges count, the damping of the pose system and the range of the inverse
-            depths (default: :data:`TRAINING_RULES`; the tracker with the paper's weights uses
-            :data:`OFFICIAL_INFERENCE_RULES`).
-
-    Returns:
-        ``(poses, patches)``: new tensors of the input shapes (the inputs are not modified, so
-        pass only the live part of a tracker's buffers). Poses outside ``[t0, t1)`` and patches
-        not touched by an edge are unchanged; a touched patch gets one increment on all its
-        P x P inverse depths. A batch element whose system is not positive definite or not
-        finite in an iteration (for example all weights zero without damping) keeps its values
-        of that iteration: no update, no NaN.
-
-    All tensors share one device; the computation follows it and the dtype of ``poses``
-    (float32 or float64). The edges are shared by all batch elements.
-    """
-    _check_inputs(poses, patches, intrinsics, target, weight, ii, jj, kk, t0, t1, structure_only)
-    graph = _Graph.build(ii, jj, kk, poses.shape[1])
-    if isinstance(lmbda, Tensor):
-        lmbda = torch.broadcast_to(lmbda, (patches.shape[0], patches.shape[1]))[:, graph.kx]
-    rules = TRAINING_RULES if rules is None else rules
-    if rules.principal_point_bounds:
-        # the official kernel reads the first frame's intrinsics for every edge
-        cx, cy = (float(v) for v in intrinsics[0, 0, 2:4])
-        bounds = (2.0 * cy, 2.0 * cx)
-    elif bounds is None:
-        raise ValueError("bounds (height, width) are required unless rules.principal_point_bounds")
-    opts = _Options(t0, 0 if structure_only else t1 - t0, bounds, rules)
-    tensors = (poses, patches, intrinsics, target, weight) + ((lmbda,) if isinstance(lmbda, Tensor) else ())
-    if numba_applies(*tensors, dtypes=(torch.float32, torch.float64)):
-        index = _NumbaIndex.build(graph, opts)
-        for _ in range(iterations):
-            poses, patches = _step_numba(poses, patches, intrinsics, target, weight, lmbda, index, opts)
-        return poses, patches
-    for _ in range(iterations):
-        poses, patches = _step(poses, patches, intrinsics, target, weight, lmbda, graph, opts)
-    return poses, patches
 
 
 @dataclass(frozen=True)
@@ -156,6 +85,78 @@ def _new_disps(disp: Tensor, rules: BARules) -> Tensor:
     """Updated inverse depths after ``rules``: reset above ``reset_disp``, then clamped."""
     disp = torch.where(disp > rules.reset_disp, torch.ones_like(disp), disp)
     return disp.clamp(rules.min_disp, rules.max_disp)
+
+
+def bundle_adjust(
+    poses: Tensor,
+    patches: Tensor,
+    intrinsics: Tensor,
+    target: Tensor,
+    weight: Tensor,
+    lmbda: float | Tensor,
+    ii: Tensor,
+    jj: Tensor,
+    kk: Tensor,
+    t0: int,
+    t1: int,
+    bounds: tuple[float, float] | None,
+    *,
+    iterations: int = 2,
+    structure_only: bool = False,
+    rules: BARules = TRAINING_RULES,
+) -> tuple[Tensor, Tensor]:
+    """Gauss-Newton bundle adjustment over poses in ``[t0, t1)`` and the touched patch depths.
+
+    Args:
+        poses: (B, N, 7) world-to-camera poses ``tx ty tz qx qy qz qw``.
+        patches: (B, M, 3, P, P) patches (x, y, inverse depth) at feature resolution.
+        intrinsics: (B, N, 4) fx fy cx cy at feature resolution.
+        target: (B, E, 2) target position (px) of each edge's patch centre in frame ``jj``.
+        weight: (B, E, 2) non-negative confidence of each target coordinate.
+        lmbda: damping added to the depth block: a float or a tensor broadcastable to (B, M)
+            (one value per patch, gathered at the touched patches).
+        ii, jj, kk: (E,) int64 source frame, target frame and patch of each edge.
+        t0, t1: the poses of frames ``t0 <= f < t1`` are optimised, all others fixed;
+            ``t0 >= 1`` unless no pose is optimised (the first frame anchors the gauge).
+        bounds: (height, width) of the image at feature resolution, px; unused (may be None)
+            when ``rules.principal_point_bounds``.
+        iterations: Gauss-Newton iterations (2 per network update in DEVO).
+        structure_only: optimise the inverse depths only, all poses fixed.
+        rules: which edges count, the damping of the pose system and the range of the inverse
+            depths: :data:`TRAINING_RULES` (the training BA's), or :data:`OFFICIAL_INFERENCE_RULES`
+            (the official tracker's, which the paper's weights were evaluated with).
+
+    Returns:
+        ``(poses, patches)``: new tensors of the input shapes (the inputs are not modified, so
+        pass only the live part of a tracker's buffers). Poses outside ``[t0, t1)`` and patches
+        not touched by an edge are unchanged; a touched patch gets one increment on all its
+        P x P inverse depths. A batch element whose system is not positive definite or not
+        finite in an iteration (for example all weights zero without damping) keeps its values
+        of that iteration: no update, no NaN.
+
+    All tensors share one device; the computation follows it and the dtype of ``poses``
+    (float32 or float64). The edges are shared by all batch elements.
+    """
+    _check_inputs(poses, patches, intrinsics, target, weight, ii, jj, kk, t0, t1, structure_only)
+    graph = _Graph.build(ii, jj, kk, poses.shape[1])
+    if isinstance(lmbda, Tensor):
+        lmbda = torch.broadcast_to(lmbda, (patches.shape[0], patches.shape[1]))[:, graph.kx]
+    if rules.principal_point_bounds:
+        # the official kernel reads the first frame's intrinsics for every edge
+        cx, cy = (float(v) for v in intrinsics[0, 0, 2:4])
+        bounds = (2.0 * cy, 2.0 * cx)
+    elif bounds is None:
+        raise ValueError("bounds (height, width) are required unless rules.principal_point_bounds")
+    opts = _Options(t0, 0 if structure_only else t1 - t0, bounds, rules)
+    tensors = (poses, patches, intrinsics, target, weight) + ((lmbda,) if isinstance(lmbda, Tensor) else ())
+    if numba_applies(*tensors, dtypes=(torch.float32, torch.float64)):
+        index = _NumbaIndex.build(graph, opts)
+        for _ in range(iterations):
+            poses, patches = _step_numba(poses, patches, intrinsics, target, weight, lmbda, index, opts)
+        return poses, patches
+    for _ in range(iterations):
+        poses, patches = _step(poses, patches, intrinsics, target, weight, lmbda, graph, opts)
+    return poses, patches
 
 
 class _Graph(NamedTuple):

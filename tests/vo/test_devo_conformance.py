@@ -10,7 +10,7 @@ What must agree exactly: the patch centres of every grid (same generator draws),
 every update (compared through the trace's sha1 of ``(grid of ii, grid of jj, kk % 96)``) and
 the keyframe decisions. Poses can only agree up to floating-point noise that BA amplifies: the
 official code itself, run with 2 instead of 1 torch threads, moves by ~1e-3 of the window's
-extent; see :data:`POSE_TOLERANCE`.
+extent; see :data:`END_OF_INIT_TOLERANCE` and :data:`RUN_TOLERANCE`.
 """
 
 from __future__ import annotations
@@ -31,15 +31,25 @@ REFERENCE = Path(__file__).parents[2] / ".." / "shared" / "reference"
 TRACE = REFERENCE / "devo_tracker_trace.npz"
 KEYS = Path(__file__).parents[1] / "data" / "devo_checkpoint_keys.txt"
 
-#: Largest camera-centre difference to the official run, over every frame of every step and the
-#: final trajectory, as a fraction of the official window's extent (largest distance between two
-#: of its camera centres). The official code differs from itself by ~1e-3 between thread counts;
-#: eventvo's float32 arithmetic (another summation order in BA) is noise of the same kind, which
-#: the 40 grids of random-weight flow amplify to at most 2.9e-2 (measured, the largest of the
-#: three runs). 0.1 leaves room for other CPUs' rounding yet is 10 times below a departure from
-#: the official rules (the training BA's depth clamp parts the runs by 0.07 after the
-#: initialisation and by more than the whole extent after 40 grids).
-POSE_TOLERANCE = 0.1
+#: Pose tolerances, as the largest camera-centre difference to the official run over the frames
+#: both hold, relative to the official window's extent (largest distance between two of its
+#: camera centres). The official code differs from itself by ~1e-3 of the extent after the first
+#: BA call when only its thread count changes: the seeded weights' confidences make the pose
+#: system ill-conditioned (on the official run's first BA inputs a relative 1e-6 change of the
+#: weights moves the result by 2.5e-3; float64 against float32 by 1.7e-3), and the noise grows
+#: over the run. Measured for eventvo (float32 CPU), largest of the three runs:
+#:
+#: * END_OF_INIT_TOLERANCE, after the 12 initialisation updates (grid 7): 6.8e-3. With the
+#:   training BA's rules instead (depth clamp [1e-3, 10], gate 250 px) it is 6.3e-2, so 0.02
+#:   separates the official rules from those with a margin of 3 either way.
+#: * RUN_TOLERANCE, every later step and the final trajectory: 0.22 and 0.33, both in kf0, where
+#:   the newest frames at grids 29-31 are barely constrained and amplify the noise (eventvo against
+#:   itself with 2 instead of 1 torch threads moves there by 2.7e-2, before by 4e-3); kf15 and kf2
+#:   stay below 7e-2. The training rules leave the official run by 0.86 (kf15, grid 39) and
+#:   1.05 (final trajectory).
+END_OF_INIT_TOLERANCE = 0.02
+RUN_TOLERANCE = 0.5
+INIT_GRID = 7
 
 #: Runs of the trace: (keyframe threshold, the last grid whose keyframe decision and graphs
 #: must match). In ``kf2`` the official flow at grid 25 is 1.998 against the threshold 2
@@ -47,7 +57,8 @@ POSE_TOLERANCE = 0.1
 #: rounding, and after it the graphs legitimately part, so ``kf2`` is compared up to grid 24.
 RUNS = {"kf15": (15.0, 39), "kf0": (0.0, 39), "kf2": (2.0, 24)}
 
-pytestmark = [
+#: The tests on the trace: three runs of 40 grids with the paper's network (minutes on a CPU).
+on_trace = [
     pytest.mark.slow,
     pytest.mark.skipif(not TRACE.is_file(), reason=f"the official DEVO trace is not available ({TRACE})"),
 ]
@@ -91,6 +102,7 @@ class Record:
     removed: dict[int, int] = field(default_factory=dict)  # grid being tracked -> removed grid
     windows: list[dict[int, np.ndarray]] = field(default_factory=list)  # per grid: grid -> (7,) w2c
     trajectory: np.ndarray | None = None  # (T, 7) camera-to-world
+    reports: list = field(default_factory=list)  # the tracker's reports (failures it caught)
 
 
 def run_eventvo(trace, weights: Path, keyframe_threshold: float) -> Record:
@@ -132,6 +144,7 @@ def run_eventvo(trace, weights: Path, keyframe_threshold: float) -> Record:
         tracker.track(int(t_us), grid.astype(np.float32))
         rec.windows.append(window_poses(tracker.graph))
     rec.trajectory = tracker.finish().poses
+    rec.reports = list(tracker.reports)
     return rec
 
 
@@ -190,20 +203,26 @@ def records(trace, weights):
     return {run: run_eventvo(trace, weights, threshold) for run, (threshold, _) in RUNS.items()}
 
 
-def test_the_recipe_gives_the_official_key_list():
+def test_the_recipe_gives_an_official_checkpoint(tmp_path):
+    """The rebuilt weights load as the official legacy layout into the paper-size network."""
     state = official_state_dict(KEYS)
-    n = sum(v.numel() for k, v in state.items() if k != "module.update.lmbda")
-    assert n == 3_397_061  # the count the official key list states
+    assert sum(v.numel() for k, v in state.items() if k != "module.update.lmbda") == 3_397_061  # the key list's count
+    torch.save(state, tmp_path / "DEVO.pth")
+    model, info = load_model(tmp_path / "DEVO.pth")
+    assert info["source"] == "official" and info["ignored_keys"] == ["update.lmbda"]
+    loaded = model.state_dict()
+    assert len(loaded) == len(state) - 1
+    assert all(torch.equal(value, state["module." + key]) for key, value in loaded.items())
 
 
-@pytest.mark.parametrize("run", list(RUNS))
+@pytest.mark.parametrize("run", [pytest.param(run, marks=on_trace) for run in RUNS])
 def test_patches_are_the_official_ones(trace, records, run):
     rec = records[run]
     assert len(rec.patches) == len(trace["grids"])
     np.testing.assert_array_equal(np.stack(rec.patches), trace[f"{run}_patches"])
 
 
-@pytest.mark.parametrize("run", list(RUNS))
+@pytest.mark.parametrize("run", [pytest.param(run, marks=on_trace) for run in RUNS])
 def test_edge_lists_are_the_official_ones(trace, records, run):
     last = RUNS[run][1]
     upd_grid = trace[f"{run}_upd_grid"]
@@ -213,7 +232,7 @@ def test_edge_lists_are_the_official_ones(trace, records, run):
     assert records[run].graphs[:count] == list(trace[f"{run}_upd_graph"][:count])
 
 
-@pytest.mark.parametrize("run", list(RUNS))
+@pytest.mark.parametrize("run", [pytest.param(run, marks=on_trace) for run in RUNS])
 def test_keyframe_decisions_are_the_official_ones(trace, records, run):
     last = RUNS[run][1]
     removed = trace[f"{run}_kf_removed"]
@@ -222,12 +241,17 @@ def test_keyframe_decisions_are_the_official_ones(trace, records, run):
     assert ours == official
 
 
-@pytest.mark.parametrize("run", list(RUNS))
+@pytest.mark.parametrize("run", [pytest.param(run, marks=on_trace) for run in RUNS])
 def test_poses_follow_the_official_ones(trace, records, run):
     last = RUNS[run][1]
-    diffs = pose_differences(trace, run, records[run])[: last + 1]
-    assert np.isfinite(diffs).all() and diffs.max() < POSE_TOLERANCE
+    rec = records[run]
+    diffs = pose_differences(trace, run, rec)[: last + 1]
+    assert np.isfinite(diffs).all()
+    assert diffs[INIT_GRID] < END_OF_INIT_TOLERANCE
+    assert diffs.max() < RUN_TOLERANCE
     if last == len(trace["grids"]) - 1:
-        ours = records[run].trajectory[:, :3]
+        ours = rec.trajectory[:, :3]
         ref = trace[f"{run}_trajectory_c2w"][:, :3].astype(np.float64)
-        assert np.linalg.norm(ours - ref, axis=-1).max() < POSE_TOLERANCE * extent(ref)
+        assert np.linalg.norm(ours - ref, axis=-1).max() < RUN_TOLERANCE * extent(ref)
+    # the official tracker has no failure detection: eventvo's must not have fired either
+    assert [r for r in rec.reports if r.grid <= last] == []
