@@ -174,8 +174,9 @@ _PAPER = VOConfig()
 #: half the image interval; ``cpu-fast``: the compact network's CPU setting (24 patches per frame,
 #: patch lifetime 8, removal window 10, optimisation window 8: a few thousand edges per update
 #: instead of ~40,000, and still tolerant of the flow errors a network makes; see docs/design.md,
-#: "VO engine"), with the training BA's rules and removed frames placed between both neighbours,
-#: the setting its accuracy was measured with).
+#: "VO engine"; with the training BA's rules and removed frames placed between both neighbours,
+#: the setting its accuracy was measured with). All others follow the official tracker's BA and
+#: removed-frame rules (``ba_rules: official``, ``removed_pose: previous``).
 PRESETS: dict[str, VOConfig] = {
     "paper": _PAPER,
     "rpg": dataclasses.replace(_PAPER, keyframe_threshold=5.0),
