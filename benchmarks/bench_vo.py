@@ -13,7 +13,7 @@ keyframe test removes most frames and the window holds fewer edges than with rea
 ``--set keyframe_threshold=0`` keeps every frame, the most edges the windows allow.
 ``--correlation torch`` times the torch correlation instead of the CPU's numba kernel;
 ``--system-heap`` leaves glibc's allocator as it is (the CLI keeps freed memory on the heap,
-:func:`eventvo.heap.retain_heap`). ``--device cuda`` tracks on a GPU (the voxel grids are made on
+:func:`eventvo.memory.retain_heap`). ``--device cuda`` tracks on a GPU (the voxel grids are made on
 the CPU and moved with each call, as ``eventvo run`` does; the clock stops after the device
 has finished each grid; the matmul peak and the resident memory stay the CPU's). Only
 ``Tracker.track`` is timed. Reported: grids/s after the first ``--warmup`` grids, the median time per grid over grids
@@ -39,7 +39,7 @@ import yaml
 from eventvo.device import resolve_device
 from eventvo.errors import ConfigError
 from eventvo.events import Calibration
-from eventvo.heap import retain_heap
+from eventvo.memory import retain_heap
 from eventvo.model import DEVONet, ModelConfig, network_cost
 from eventvo.sim.render import Renderer
 from eventvo.sim.scene import SceneConfig, generate_scene
@@ -108,7 +108,7 @@ def main() -> None:
     ap.add_argument("--peak", action="store_true", help="only measure the matmul peak")
     ap.add_argument("--device", default="cpu", help="cpu, cuda or cuda:K")
     ap.add_argument("--system-heap", action="store_true",
-                    help="leave glibc's allocator as it is (the CLI calls eventvo.heap.retain_heap)")
+                    help="leave glibc's allocator as it is (the CLI calls eventvo.memory.retain_heap)")
     args = ap.parse_args()
     try:
         device = resolve_device(args.device, "--device")

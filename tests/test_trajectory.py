@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 from eventvo import InputError, Trajectory, read_tum, write_tum
-from eventvo.transforms import (
+from eventvo.rigid import (
     invert_matrix,
     matrix_to_pose,
     matrix_to_quat,

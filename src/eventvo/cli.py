@@ -19,7 +19,7 @@ from collections.abc import Callable, Sequence
 
 from . import __version__
 from .errors import EventvoError
-from .heap import retain_heap
+from .memory import retain_heap
 
 EXIT_OK = 0
 EXIT_USER_ERROR = 2
@@ -524,17 +524,9 @@ def _tracking_setup(args: argparse.Namespace, need_model: bool = True):
 
 def _track_with_ground_truth_flow(path, config, device, seed: int):
     """Track a simulated sequence file with its exact flow (:class:`eventvo.vo.OracleSource`)."""
-    import time
-
     from .eval.benchmark import track_ground_truth_flow
-    from .vo import RunResult
 
-    start = time.perf_counter()
-    trajectory, tracker, seq = track_ground_truth_flow(path, config, device, seed)
-    wall = time.perf_counter() - start
-    reports = tuple(f"{r.t_us / 1e6:.6f} s: {r.message}" for r in tracker.reports)
-    return RunResult(trajectory, tracker.stats, seq.recording, seq.calibration, "between consecutive depth-map times",
-                     wall, tracker.points(), reports)
+    return track_ground_truth_flow(path, config, device, seed)[0]
 
 
 def _track_with_progress(source, model, config, device, seed: int, quiet: bool, **options):
@@ -592,7 +584,7 @@ def _report_run(result, config, out: str, plot: str | None, ply: str | None, tit
     True when tracking initialised and the evaluation (if there is ground truth) did not fail."""
     from .trajectory import write_tum
     from .vo import plot_trajectory, write_ply
-    from .vo.export import drop_far_points
+    from .vo.output import drop_far_points
 
     s = result.stats
     gt = result.recording.groundtruth

@@ -13,7 +13,7 @@ import numpy as np
 
 from .errors import InputError
 from .fileio import atomic_path, read_text
-from .transforms import pose_to_matrix, quat_normalize, slerp
+from .rigid import pose_to_matrix, quat_normalize, slerp
 
 
 @dataclass(frozen=True, eq=False)

@@ -12,7 +12,7 @@ import numpy as np
 import yaml
 
 from eventvo.trajectory import Trajectory
-from eventvo.transforms import invert_matrix, matrix_to_pose, pose_to_matrix, quat_normalize
+from eventvo.rigid import invert_matrix, matrix_to_pose, pose_to_matrix, quat_normalize
 
 
 def walk(n: int, t0_us: int, dt_us: int, seed: int) -> Trajectory:

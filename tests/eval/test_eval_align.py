@@ -5,7 +5,7 @@ from hypothesis import strategies as st
 
 from eventvo.eval import Alignment, DegenerateAlignmentError, umeyama
 from eventvo.trajectory import Trajectory
-from eventvo.transforms import quat_normalize, quat_to_matrix
+from eventvo.rigid import quat_normalize, quat_to_matrix
 
 
 def random_rotation(rng):

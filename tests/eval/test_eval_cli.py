@@ -7,7 +7,7 @@ import pytest
 
 from eventvo.cli import main
 from eventvo.trajectory import Trajectory, write_tum
-from eventvo.transforms import quat_normalize
+from eventvo.rigid import quat_normalize
 
 
 @pytest.fixture()

@@ -46,7 +46,7 @@ from eventvo.eval.datasets import (
 from eventvo.events.container import EventArray
 from eventvo.events.formats.hdf5 import write_h5
 from eventvo.trajectory import Trajectory
-from eventvo.transforms import quat_to_matrix
+from eventvo.rigid import quat_to_matrix
 
 T0 = 1_540_000_000_000_000  # µs, a plausible absolute clock
 TV0 = 5_000_000  # TUM-VIE stamps count from the recording start (its ms_to_idx starts at 0)

@@ -8,7 +8,7 @@ from evo.core import trajectory as evo_trajectory
 from eventvo.eval import EvalConfig, associate, evaluate, format_metrics
 from eventvo.eval.metrics import pairs_by_distance, rotation_angle
 from eventvo.trajectory import Trajectory
-from eventvo.transforms import matrix_to_quat, quat_normalize, quat_to_matrix
+from eventvo.rigid import matrix_to_quat, quat_normalize, quat_to_matrix
 
 
 def random_walk(n, seed, dt_us=50_000, t0=1_600_000_000_000_000):

@@ -4,7 +4,7 @@ from eventvo.eval import EvalConfig, evaluate
 from eventvo.eval.paper_results import results
 from eventvo.eval.plots import plot_evaluation, plot_summary
 from eventvo.trajectory import Trajectory
-from eventvo.transforms import quat_normalize
+from eventvo.rigid import quat_normalize
 
 PNG = b"\x89PNG\r\n\x1a\n"
 

@@ -18,7 +18,7 @@ from eventvo.events.calibration import (
     read_plain_calibration,
     save_calibration,
 )
-from eventvo.transforms import quat_to_matrix
+from eventvo.rigid import quat_to_matrix
 
 # UZH-FPV indoor_forward DAVIS camchain-imucam, as Kalibr writes it.
 KALIBR_FPV = """\

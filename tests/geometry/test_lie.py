@@ -10,7 +10,7 @@ import torch
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from eventvo import transforms as npt
+from eventvo import rigid as npt
 from eventvo.geometry import lie as L
 
 DTYPES = [torch.float64, torch.float32]
@@ -135,7 +135,7 @@ def test_actions_match_matrices():
         torch.testing.assert_close(act4(g, ph), (m @ ph[..., None])[..., 0], atol=1e-12, rtol=1e-12)
 
 
-def test_matrix_round_trip_against_numpy_transforms():
+def test_matrix_round_trip_against_numpy_rigid_helpers():
     x = _rand_se3(500, torch.float64, 9, rot=2.0)
     m = L.se3_to_matrix(x)
     np.testing.assert_allclose(m.numpy(), npt.pose_to_matrix(x.numpy()), atol=1e-12)

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from eventvo import transforms as npt
+from eventvo import rigid as npt
 from eventvo.geometry import (
     flow_mag,
     iproj,

@@ -10,7 +10,7 @@ from eventvo.sim.render import RayBundle, RayTiles, Renderer, undistort_pixels
 from eventvo.sim.scene import Illumination, SceneBuilder, SceneConfig, generate_scene
 from eventvo.sim.textures import PHOTOS, TextureAtlas, checkers_texture, mip_pyramid, photo_texture
 from eventvo.sim.trajectories import sample_trajectory
-from eventvo.transforms import invert_matrix
+from eventvo.rigid import invert_matrix
 
 from sim_fixtures import plane_scene
 

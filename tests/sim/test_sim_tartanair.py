@@ -22,7 +22,7 @@ from eventvo.sim.tartanair import (
     tartanair_calibration,
 )
 from eventvo.sim.trajectories import sample_trajectory
-from eventvo.transforms import pose_to_matrix, quat_normalize
+from eventvo.rigid import pose_to_matrix, quat_normalize
 
 W, H, N = 64, 48, 4
 CALIB = Calibration(W, H, W / 2, W / 2, W / 2, H / 2)  # TartanAir's camera scaled to 64 x 48

@@ -7,7 +7,7 @@ from eventvo.errors import EventvoError
 from eventvo.sim.render import Renderer
 from eventvo.sim.scene import SceneConfig, generate_scene
 from eventvo.sim.trajectories import PRESETS, look_rotation, random_trajectory, sample_trajectory, so3_exp
-from eventvo.transforms import pose_to_matrix, quat_to_matrix
+from eventvo.rigid import pose_to_matrix, quat_to_matrix
 
 
 @pytest.fixture(scope="module", params=["room", "corridor", "open"])

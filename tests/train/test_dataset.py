@@ -12,7 +12,7 @@ from eventvo.events.windows import from_timestamps
 from eventvo.sim import SimConfig, read_sequence, simulate_sequence
 from eventvo.train import AugmentConfig, ClipDataset, DataConfig, StepSampler, find_sequences, flow_matrix
 from eventvo.train.dataset import index_sequence, sample_clip_frames
-from eventvo.transforms import quat_to_matrix
+from eventvo.rigid import quat_to_matrix
 
 
 def _brute_force_flow(poses, disps, xs, ys, k, width, min_valid):

@@ -9,7 +9,7 @@ from eventvo.errors import ConfigError
 from eventvo.train import (LossConfig, TrainConfig, UnrollConfig, alignment_scale, confidence_loss, devo_loss,
                            flow_loss, pose_errors, score_loss)
 from eventvo.train.forward import ConfidenceTerms, IterationOutput, ScoreTerms, UnrollOutput
-from eventvo.transforms import quat_to_matrix
+from eventvo.rigid import quat_to_matrix
 
 
 def _random_poses(n: int, seed: int, spread: float = 0.3) -> torch.Tensor:

@@ -16,7 +16,8 @@ from eventvo.sim import SimConfig, simulate_sequence
 from eventvo.trajectory import read_tum
 from eventvo.vo import VOConfig
 from eventvo.vo import demo as demo_module
-from eventvo.vo import export as export_module
+from eventvo.vo import output as output_module
+from eventvo.vo import weights as weights_module
 
 from vo_fixtures import tiny_model
 
@@ -118,7 +119,7 @@ def test_bad_inputs_give_one_line_errors_and_no_output(files, tmp_path, capsys):
 
 def test_missing_bundled_weights_is_a_clear_error(files, tmp_path, capsys, monkeypatch):
     seq, _, config = files
-    monkeypatch.setattr(export_module, "BUNDLED_WEIGHTS", tmp_path / "weights" / "compact.pt")
+    monkeypatch.setattr(weights_module, "BUNDLED_WEIGHTS", tmp_path / "weights" / "compact.pt")
     expect_error(capsys, ["run", str(seq), "--quiet", "--out", str(tmp_path / "t.txt")], "no trained weights are bundled",
                  "--weights")
     monkeypatch.setenv("EVENTVO_CACHE", str(tmp_path / "cache"))
@@ -158,7 +159,7 @@ def test_demo_sequence_is_simulated_once(tmp_path, monkeypatch):
 
 def test_demo_with_ground_truth_flow_needs_no_weights(files, tmp_path, capsys, monkeypatch):
     seq, _, _ = files
-    monkeypatch.setattr(export_module, "BUNDLED_WEIGHTS", tmp_path / "weights" / "compact.pt")
+    monkeypatch.setattr(weights_module, "BUNDLED_WEIGHTS", tmp_path / "weights" / "compact.pt")
     monkeypatch.setenv("EVENTVO_CACHE", str(tmp_path / "cache"))
     monkeypatch.setattr(demo_module, "DEMO_SEQUENCE", TINY_SIM)
     cached = demo_module.demo_path(TINY_SIM)
@@ -232,7 +233,7 @@ def test_far_points_are_left_out_of_the_cloud():
     rng = np.random.default_rng(0)
     cloud = rng.normal(size=(200, 3))
     far = np.array([[1000.0, 0, 0], [0, -900.0, 5], [3, 4, 1200.0]])
-    kept = export_module.drop_far_points(np.r_[cloud, far])
+    kept = output_module.drop_far_points(np.r_[cloud, far])
     np.testing.assert_array_equal(kept, cloud)
 
 

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from eventvo.transforms import invert_matrix, matrix_to_pose, pose_to_matrix
+from eventvo.rigid import invert_matrix, matrix_to_pose, pose_to_matrix
 from eventvo.vo import PoseHistory
 
 

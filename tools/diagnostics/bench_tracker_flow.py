@@ -132,9 +132,9 @@ def main() -> None:
         source = ProbedNetwork(network, truth, args.gt_confidence, args.oracle_frames, sampling=config.sampling,
                                mixed_precision=config.mixed_precision)
         spec = load_sequence("simulated", args.folder, name)
-        trajectory, tracker = track_spec(spec, source, config, "cpu", args.seed, recording=spec.adopt(seq.recording))
-        s = tracker.stats
-        m = evaluate(trajectory, spec.groundtruth, lost=s.lost).metrics
+        result = track_spec(spec, source, config, "cpu", args.seed, recording=spec.adopt(seq.recording))
+        s = result.stats
+        m = evaluate(result.trajectory, spec.groundtruth, lost=s.lost).metrics
         ate = "--" if m.ate_path_pct is None else f"{m.ate_path_pct:.2f}"
         ates.append(float("inf") if m.failed or m.ate_path_pct is None else m.ate_path_pct)
         rot = "--" if m.rot_rmse_deg is None else f"{m.rot_rmse_deg:.2f}"

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..trajectory import Trajectory
-from ..transforms import matrix_to_quat, quat_to_matrix
+from ..rigid import matrix_to_quat, quat_to_matrix
 
 #: Alignment modes accepted everywhere (config, CLI).
 ALIGN_MODES = ("sim3", "se3", "none")

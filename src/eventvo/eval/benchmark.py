@@ -23,7 +23,6 @@ import io
 import json
 import math
 import shutil
-import time
 from collections.abc import Callable, Sequence
 from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
@@ -35,14 +34,13 @@ import numpy as np
 import torch
 
 from ..errors import ConfigError, EventvoError, InputError
-from ..events.filters import remove_hot_voxels
 from ..events.recording import Recording
 from ..fileio import atomic_path
 from ..model.network import DEVONet
 from ..sim.sequence import SimSequence, read_sequence
-from ..trajectory import Trajectory, read_tum, write_tum
-from ..vo.batch import voxel_stream
+from ..trajectory import read_tum, write_tum
 from ..vo.config import VOConfig
+from ..vo.pipeline import RunResult, track_windows
 from ..vo.sources import UpdateSource
 from ..vo.tracker import Tracker, undistorter_for
 from . import paper_results
@@ -165,7 +163,7 @@ def settings_config(config: VOConfig, spec: SequenceSpec) -> VOConfig:
 
 def track_spec(spec: SequenceSpec, model: DEVONet | UpdateSource, config: VOConfig,
                device: str | torch.device | None, seed: int,
-               recording: Recording | None = None) -> tuple[Trajectory, Tracker]:
+               recording: Recording | None = None) -> RunResult:
     """Track one sequence as its dataset prescribes: its windows, its camera (undistorted), its
     tracker settings and hot-voxel filter. ``recording``: the spec's stream if already read
     (:meth:`SequenceSpec.adopt`), else it is read here."""
@@ -178,32 +176,27 @@ def track_spec(spec: SequenceSpec, model: DEVONet | UpdateSource, config: VOConf
     undistorter = undistorter_for(recording.calibration)
     pinhole = undistorter.pinhole if undistorter is not None else recording.calibration
     tracker = Tracker(model, pinhole, settings_config(config, spec), device=device, seed=seed)
-    sigma = spec.settings.hot_pixel_sigma
-    for stamp, voxel in voxel_stream(recording, windows, undistorter, tracker.source.bins):
-        tracker.track(stamp, voxel if sigma is None else remove_hot_voxels(voxel, sigma))
-    return tracker.finish(), tracker
+    return track_windows(tracker, recording, windows, spec.window_rule.description, undistorter,
+                         hot_voxel_sigma=spec.settings.hot_pixel_sigma)
 
 
 def track_ground_truth_flow(path: str | Path, config: VOConfig, device: str | torch.device | None = None,
-                            seed: int = 0, **errors: float) -> tuple[Trajectory, Tracker, SimSequence]:
+                            seed: int = 0) -> tuple[RunResult, SimSequence]:
     """Track a simulated sequence file (``eventvo simulate``) with its exact flow instead of a
     network (:class:`eventvo.vo.OracleSource`): the back-end check of the VO engine, which
-    measures the patch graph, BA and keyframing alone. ``errors`` (``noise_px``,
-    ``outlier_rate``, ``outlier_px``, ``capture_px``, ``far_weight``, ``exact_frames``) perturb the
-    flow as the oracle documents.
+    measures the patch graph, BA and keyframing alone.
 
     Returns:
-        The trajectory, the tracker (stats, reports) and the sequence as read (recording,
-        calibration, ground truth), so that callers need not read the file again.
+        The run's report and the sequence as read (recording, calibration, ground truth), so that
+        callers need not read the file again.
     """
     from ..vo.sources import OracleSource
 
     path = Path(path)
     seq = read_sequence(path)
-    source = OracleSource(seq.depth_t, seq.inv_depth(np.arange(len(seq))), seq.depth_poses, **errors)
+    source = OracleSource(seq.depth_t, seq.inv_depth(np.arange(len(seq))), seq.depth_poses)
     spec = load_sequence("simulated", path.parent, path.stem)
-    trajectory, tracker = track_spec(spec, source, config, device, seed, recording=spec.adopt(seq.recording))
-    return trajectory, tracker, seq
+    return track_spec(spec, source, config, device, seed, recording=spec.adopt(seq.recording)), seq
 
 
 def run_trial(bench: Benchmark, sequence: str, trial: int, factory: SourceFactory, out: str | Path,
@@ -225,20 +218,18 @@ def run_trial(bench: Benchmark, sequence: str, trial: int, factory: SourceFactor
             raise InputError(spec.events_path, "has no ground truth to evaluate against")
         if not (folder / "groundtruth.txt").is_file():
             write_tum(spec.groundtruth, folder / "groundtruth.txt")
-        start = time.perf_counter()
-        traj, tracker = track_spec(spec, factory(spec), bench.config, device, trial)
-        wall = time.perf_counter() - start
+        result = track_spec(spec, factory(spec), bench.config, device, trial)
     except Exception as exc:  # noqa: BLE001 - one trial's failure must not stop the benchmark
         kind = "" if isinstance(exc, EventvoError) else f"{type(exc).__name__}: "
         record["reason"] = f"tracking failed: {kind}{str(exc).splitlines()[0] if str(exc) else ''}"
         _write_json(record, folder / f"trial_{trial}.json")
         return record
-    write_tum(traj, folder / f"trial_{trial}.txt")
-    stats = tracker.stats
-    metrics = evaluate(traj, spec.groundtruth, bench.eval_config, lost=stats.lost).metrics
+    write_tum(result.trajectory, folder / f"trial_{trial}.txt")
+    stats = result.stats
+    metrics = evaluate(result.trajectory, spec.groundtruth, bench.eval_config, lost=stats.lost).metrics
     record.update(failed=metrics.failed, reason="; ".join(metrics.failure_reasons), metrics=metrics.to_dict(),
                   trajectory=f"trial_{trial}.txt", stats={**dataclasses.asdict(stats), "keyframes": stats.keyframes},
-                  wall_s=wall)
+                  wall_s=result.wall_s)
     _write_json(record, folder / f"trial_{trial}.json")
     return record
 

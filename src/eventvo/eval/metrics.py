@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from ..trajectory import Trajectory
-from ..transforms import quat_to_matrix
+from ..rigid import quat_to_matrix
 from .align import ALIGN_MODES, Alignment, DegenerateAlignmentError, orientation_alignment
 
 

@@ -12,7 +12,7 @@ import yaml
 from ..config import to_dict
 from ..errors import ConfigError, InputError
 from ..fileio import atomic_path, read_text
-from ..transforms import pose_to_matrix
+from ..rigid import pose_to_matrix
 
 #: Distortion models and how many coefficients each takes.
 DISTORTION_MODELS = {

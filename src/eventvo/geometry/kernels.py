@@ -14,7 +14,7 @@ import math
 import numba
 import numpy as np
 
-from ..transforms import rotation_entries
+from ..rigid import rotation_entries
 
 
 @numba.njit(cache=True, nogil=True, inline="always")
@@ -29,7 +29,7 @@ _rotation_entries = numba.njit(cache=True, nogil=True, inline="always")(rotation
 @numba.njit(cache=True, nogil=True, inline="always")
 def quat_matrix(q, r):  # pragma: no cover - compiled
     """Rotation matrix r (3, 3) of the unit quaternion q (x, y, z, w), as
-    :func:`eventvo.geometry.lie.quat_to_matrix` (the same formula, :func:`eventvo.transforms.rotation_entries`)."""
+    :func:`eventvo.geometry.lie.quat_to_matrix` (the same formula, :func:`eventvo.rigid.rotation_entries`)."""
     e = _rotation_entries(q[0], q[1], q[2], q[3])
     r[0, 0], r[0, 1], r[0, 2] = e[0], e[1], e[2]
     r[1, 0], r[1, 1], r[1, 2] = e[3], e[4], e[5]

@@ -18,7 +18,7 @@ from __future__ import annotations
 import torch
 from torch import Tensor
 
-from ..transforms import rotation_entries
+from ..rigid import rotation_entries
 
 
 def small_angle_sq(dtype: torch.dtype) -> float:

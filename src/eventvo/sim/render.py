@@ -20,7 +20,7 @@ import numba
 import numpy as np
 
 from ..events.calibration import Calibration
-from ..transforms import pose_to_matrix
+from ..rigid import pose_to_matrix
 from .scene import Scene
 
 #: Hits closer than this to the camera are ignored, metres.

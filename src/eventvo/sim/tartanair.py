@@ -36,7 +36,7 @@ import numpy as np
 from ..errors import InputError
 from ..events.calibration import Calibration
 from ..trajectory import Trajectory
-from ..transforms import invert_matrix, matrix_to_pose, pose_to_matrix
+from ..rigid import invert_matrix, matrix_to_pose, pose_to_matrix
 from .esim import SensorConfig, StepConfig, simulate_events
 from .sequence import SimResult, write_sequence
 

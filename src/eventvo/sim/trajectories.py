@@ -10,7 +10,7 @@ the camera never leaves the scene's free box, and a sampled trajectory is kept o
 along it see enough surfaces (valid depth).
 
 Camera frame: x right, y down, z forward (optical). World: z up. Poses are camera-to-world
-``(tx, ty, tz, qx, qy, qz, qw)`` as in :mod:`eventvo.transforms`.
+``(tx, ty, tz, qx, qy, qz, qw)`` as in :mod:`eventvo.rigid`.
 """
 
 from __future__ import annotations
@@ -22,7 +22,7 @@ import numpy as np
 from ..errors import EventvoError
 from ..events.calibration import Calibration
 from ..trajectory import Trajectory
-from ..transforms import matrix_to_quat
+from ..rigid import matrix_to_quat
 from .render import Renderer
 from .scene import Scene
 

@@ -351,7 +351,7 @@ def validate(network: DEVONet, paths: list[Path], device: torch.device, vo_confi
     with torch.no_grad():
         for path in paths:
             spec = load_sequence("simulated", Path(path).parent, Path(path).stem)
-            trajectory, _ = track_spec(spec, model, config, device, seed)
+            trajectory = track_spec(spec, model, config, device, seed).trajectory
             metrics = evaluate(trajectory, spec.groundtruth).metrics
             failed += int(metrics.failed)
             if metrics.ate_rmse_m is not None:

@@ -10,18 +10,19 @@
 - :class:`PatchGraph`, :class:`PoseHistory`: the bookkeeping behind the tracker.
 """
 
-from .batch import (
+from .pipeline import (
     RunResult,
     camera_of,
     check_camera_options,
     check_window_options,
     make_windows,
     track_file,
-    track_recording,
+    track_windows,
     voxel_stream,
 )
 from .config import MOTION_MODELS, PRESETS, REMOVED_POSES, VOConfig, load_vo_config
-from .export import BUNDLED_WEIGHTS, default_config_name, load_model, plot_trajectory, write_ply
+from .output import drop_far_points, plot_trajectory, write_ply
+from .weights import BUNDLED_WEIGHTS, default_config_name, load_model
 from .graph import PatchGraph
 from .history import PoseHistory
 from .motion import predict_pose, relative_pose
@@ -57,7 +58,7 @@ __all__ = [
     "predict_pose",
     "relative_pose",
     "track_file",
-    "track_recording",
+    "track_windows",
     "rectified_camera",
     "undistorter_for",
     "voxel_stream",

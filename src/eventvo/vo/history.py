@@ -21,7 +21,7 @@ final poses, with D's translation scaled by the change of the neighbours' distan
 neighbours were frames when ``k`` left, so they are resolved before it when the records are
 processed in reverse order of removal.
 
-Storage is O(grids): the poses in one growing array (:class:`~eventvo.heap.RowBuffer`), a few
+Storage is O(grids): the poses in one growing array (:class:`~eventvo.memory.RowBuffer`), a few
 integers per record; nothing else grows with the sequence length.
 """
 
@@ -33,9 +33,9 @@ import numpy as np
 import torch
 
 from ..geometry.lie import se3_inverse
-from ..heap import RowBuffer
+from ..memory import RowBuffer
 from ..trajectory import Trajectory
-from ..transforms import invert_matrix, matrix_to_pose, pose_to_matrix, slerp
+from ..rigid import invert_matrix, matrix_to_pose, pose_to_matrix, slerp
 
 
 #: Bound on the rescaling of a removed frame's offset: a larger change of its neighbours' distance

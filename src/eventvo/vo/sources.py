@@ -29,7 +29,7 @@ from torch import Tensor
 from ..errors import TrackingError
 from ..model.encoders import feature_size
 from ..model.network import DEVONet
-from ..transforms import quat_to_matrix
+from ..rigid import quat_to_matrix
 
 
 class Edges(NamedTuple):

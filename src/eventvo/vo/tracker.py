@@ -39,7 +39,7 @@ from ..events.container import EventArray
 from ..events.undistort import Undistorter, new_pinhole, pinhole_voxel_grid
 from ..events.voxel import nonzero_counts, normalize_voxels
 from ..geometry.lie import se3_identity, se3_inverse
-from ..heap import RowBuffer
+from ..memory import RowBuffer
 from ..model.encoders import feature_size
 from ..model.network import DEVONet
 from ..trajectory import Trajectory

@@ -25,7 +25,7 @@ from ...events.container import EventArray
 from ...events.recording import Recording
 from ...events.windows import Windows, fixed_duration, from_timestamps
 from ...trajectory import Trajectory
-from ...transforms import matrix_to_pose, pose_to_matrix
+from ...rigid import matrix_to_pose, pose_to_matrix
 
 #: Window modes: ``after`` [t_i, t_i + dT) at each anchor, ``between`` [t_{i-1}, t_i),
 #: ``event_index`` events between consecutive given event indices (MVSEC), ``fixed`` back-to-back

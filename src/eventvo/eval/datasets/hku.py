@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 
 from ...events.calibration import Calibration, read_kalibr, read_kalibr_extrinsics
-from ...transforms import invert_matrix
+from ...rigid import invert_matrix
 from .. import paper_results
 from . import _bag
 from ._base import (

@@ -23,7 +23,7 @@ import numpy as np
 from ...errors import InputError
 from ...events.calibration import read_kalibr
 from ...trajectory import Trajectory
-from ...transforms import matrix_to_pose
+from ...rigid import matrix_to_pose
 from .. import paper_results
 from ._base import SequenceSpec, TrackerSettings, WindowRule, check_root, find_one, gt_span, lookup, scan
 

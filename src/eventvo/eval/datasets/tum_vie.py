@@ -29,7 +29,7 @@ import numpy as np
 from ...errors import InputError
 from ...events.calibration import read_basalt, read_basalt_extrinsics
 from ...trajectory import read_tum
-from ...transforms import invert_matrix
+from ...rigid import invert_matrix
 from .. import paper_results
 from ._base import (
     SequenceSpec,

@@ -21,7 +21,7 @@ from ...errors import InputError
 from ...events.calibration import read_kalibr, read_kalibr_extrinsics
 from ...events.formats.text import read_image_list
 from ...trajectory import read_tum
-from ...transforms import invert_matrix
+from ...rigid import invert_matrix
 from .. import paper_results
 from . import _bag
 from ._base import (

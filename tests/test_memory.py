@@ -5,13 +5,13 @@ import sys
 import numpy as np
 import pytest
 
-from eventvo.heap import RowBuffer
+from eventvo.memory import RowBuffer
 
 # Touches 128 MB, frees it and prints how much of it the process still holds (MB).
 PROBE = """
 import sys
 import numpy as np
-from eventvo.heap import retain_heap
+from eventvo.memory import retain_heap
 
 def rss():
     with open("/proc/self/status") as f:

@@ -25,6 +25,7 @@ from ..events.calibration import (
     load_calibration,
     parse_intrinsics,
 )
+from ..events.filters import remove_hot_voxels
 from ..events.formats import open_recording
 from ..events.recording import Recording
 from ..events.undistort import Undistorter, pinhole_voxel_grid
@@ -159,14 +160,29 @@ def voxel_stream(recording: Recording, windows: Windows, undistorter: Undistorte
         yield int(windows.stamp[k]), pinhole_voxel_grid(win, bins, undistorter)
 
 
-def track_recording(tracker: Tracker, recording: Recording, windows: Windows, undistorter: Undistorter | None = None,
-                    progress: Callable[[PoseEstimate], None] | None = None) -> Trajectory:
-    """Feed every window's voxel grid to ``tracker`` and return its trajectory."""
+def track_windows(tracker: Tracker, recording: Recording, windows: Windows, described: str,
+                  undistorter: Undistorter | None = None, *, hot_voxel_sigma: float | None = None,
+                  progress: Callable[[PoseEstimate], None] | None = None) -> RunResult:
+    """Feed every window's voxel grid to ``tracker`` and report the run.
+
+    Args:
+        described: how the windows were cut, in words (:attr:`RunResult.windows`).
+        undistorter: rectifies raw events into ``tracker.camera`` (None: already pinhole).
+        hot_voxel_sigma: zero the voxels above mean + sigma * std of each raw grid first
+            (:func:`~eventvo.events.filters.remove_hot_voxels`, as the paper does on TUM-VIE and EDS).
+        progress: called with every grid's estimate.
+    """
+    start = time.perf_counter()
     for stamp, voxel in voxel_stream(recording, windows, undistorter, tracker.source.bins):
+        if hot_voxel_sigma is not None:
+            voxel = remove_hot_voxels(voxel, hot_voxel_sigma)
         estimate = tracker.track(stamp, voxel)
         if progress is not None:
             progress(estimate)
-    return tracker.finish()
+    trajectory = tracker.finish()
+    wall = time.perf_counter() - start
+    reports = tuple(f"{r.t_us / 1e6:.6f} s: {r.message}" for r in tracker.reports)
+    return RunResult(trajectory, tracker.stats, recording, tracker.camera, described, wall, tracker.points(), reports)
 
 
 def track_file(
@@ -210,12 +226,8 @@ def track_file(
     if on_windows is not None:
         on_windows(len(windows))
     tracker = Tracker(model, pinhole, config, device=device, seed=seed)
-    start = time.perf_counter()
-    trajectory = track_recording(tracker, recording, windows, undistorter, progress)
-    wall = time.perf_counter() - start
-    reports = tuple(f"{r.t_us / 1e6:.6f} s: {r.message}" for r in tracker.reports)
-    return RunResult(trajectory, tracker.stats, recording, pinhole, described, wall, tracker.points(), reports)
+    return track_windows(tracker, recording, windows, described, undistorter, progress=progress)
 
 
 __all__ = ["RunResult", "camera_of", "check_camera_options", "check_window_options", "make_windows", "track_file",
-           "track_recording", "voxel_stream"]
+           "track_windows", "voxel_stream"]
