@@ -12,7 +12,8 @@ the given VO settings and the simulated dataset's windows, and compared with its
 (Sim(3) alignment). This measures the patch graph, BA, keyframing and motion model alone: the
 error a perfect network would leave. Reported per sequence: ATE as % of the path, the identity
 baseline in % of the path, R_rmse, frames dropped by the motion probe, frames kept.
-``--noise`` / ``--outliers`` give every edge a fixed flow error (see OracleSource): how accurate a
+``--noise`` / ``--outliers`` give every edge a fixed flow error (``PerturbedOracle`` in
+tools/diagnostics/perturbed_oracle.py): how accurate a
 network's flow must be for a given ATE. ``--capture PX`` leaves edges that start further than PX
 from the truth unrevised with weight 0: how far a network must reach (its capture range) when it
 rejects what it cannot see perfectly; ``--far-weight W`` gives those edges weight W instead (a
@@ -25,14 +26,36 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import torch
 
 from eventvo.eval import evaluate
-from eventvo.eval.benchmark import track_ground_truth_flow
+from eventvo.eval.benchmark import track_ground_truth_flow, track_spec
+from eventvo.eval.datasets import load_sequence
+from eventvo.sim.sequence import read_sequence
 from eventvo.vo import load_vo_config
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tools" / "diagnostics"))
+from perturbed_oracle import PerturbedOracle  # noqa: E402
+
+
+#: The options' defaults: no error, unlimited reach.
+EXACT = {"noise_px": 0.0, "outlier_rate": 0.0, "capture_px": float("inf"), "far_weight": 0.0, "exact_frames": 0}
+
+
+def track(path: Path, config, seed: int, **errors):
+    """(run report, sequence) of one simulated sequence: the product's exact oracle, or the
+    perturbed one when any error is asked for."""
+    if errors == EXACT:
+        return track_ground_truth_flow(path, config, "cpu", seed)
+    seq = read_sequence(path)
+    source = PerturbedOracle(seq.depth_t, seq.inv_depth(np.arange(len(seq))), seq.depth_poses, **errors)
+    spec = load_sequence("simulated", path.parent, path.stem)
+    return track_spec(spec, source, config, "cpu", seed, recording=spec.adopt(seq.recording)), seq
 
 
 def main() -> None:
@@ -57,12 +80,11 @@ def main() -> None:
     print("|---|---:|---:|---:|---|---:|---:|---:|")
     for path in sorted(args.folder.glob("*.h5")):
         start = time.perf_counter()
-        trajectory, tracker, seq = track_ground_truth_flow(path, config, "cpu", args.seed, noise_px=args.noise,
-                                                          outlier_rate=args.outliers, capture_px=args.capture,
-                                                          far_weight=args.far_weight, exact_frames=args.exact_frames)
+        result, seq = track(path, config, args.seed, noise_px=args.noise, outlier_rate=args.outliers,
+                            capture_px=args.capture, far_weight=args.far_weight, exact_frames=args.exact_frames)
         wall = time.perf_counter() - start
-        s = tracker.stats
-        m = evaluate(trajectory, seq.groundtruth, lost=s.lost).metrics
+        s = result.stats
+        m = evaluate(result.trajectory, seq.groundtruth, lost=s.lost).metrics
         ate = "--" if m.ate_path_pct is None else f"{m.ate_path_pct:.3f}"
         ident = "--" if m.identity_path_pct is None else f"{m.identity_path_pct:.2f}"
         rot = "--" if m.rot_rmse_deg is None else f"{m.rot_rmse_deg:.3f}"

@@ -197,18 +197,15 @@ def test_logged_metrics_are_means_over_the_interval(tiny_data, tmp_path, tiny_co
             assert every[2][step][key] == pytest.approx(mean, rel=1e-6), (step, key)
 
 
-def test_fine_tuning_widens_a_narrower_network(tiny_data, tmp_path, tiny_config):
-    narrow_cfg = tiny_config(tiny_data, tmp_path / "src")
-    source = Trainer(narrow_cfg, progress=False)
+def test_fine_tuning_starts_from_the_checkpoint_and_refuses_another_size(tiny_data, tmp_path, tiny_config):
+    source = Trainer(tiny_config(tiny_data, tmp_path / "src"), progress=False)
     path = source.save(tmp_path / "init.pt")
     cfg = tiny_config(tiny_data, tmp_path / "dst")
-    cfg.model = dataclasses.replace(cfg.model, encoder_dim=2 * cfg.model.encoder_dim)
     cfg.run.init = str(path)
-    wide = Trainer(cfg, progress=False).network.state_dict()
-    old = source.network.state_dict()
-    assert wide["patchify.fnet.conv1.weight"].shape[0] == 2 * old["patchify.fnet.conv1.weight"].shape[0]
-    for k, v in old.items():
-        assert torch.equal(wide[k][tuple(slice(0, n) for n in v.shape)], v), k
-    cfg.model = dataclasses.replace(cfg.model, context_dim=2 * cfg.model.context_dim)
-    with pytest.raises(CheckpointError, match="weights do not fit"):
-        Trainer(cfg, progress=False)
+    started = Trainer(cfg, progress=False).network.state_dict()
+    for k, v in source.network.state_dict().items():
+        assert torch.equal(started[k], v), k
+    for field in ("encoder_dim", "context_dim"):
+        cfg.model = dataclasses.replace(source.config.model, **{field: 2 * getattr(source.config.model, field)})
+        with pytest.raises(CheckpointError, match="weights do not fit"):
+            Trainer(cfg, progress=False)

@@ -1,4 +1,4 @@
-"""The oracle update source: exact flow, and the fixed per-edge errors it can add."""
+"""The oracle update source (exact flow) and its diagnostics subclass (fixed per-edge errors)."""
 
 from __future__ import annotations
 
@@ -7,6 +7,7 @@ import torch
 
 from eventvo.vo import OracleSource
 from eventvo.vo.sources import Edges
+from perturbed_oracle import PerturbedOracle
 
 from vo_fixtures import rendered_sequence
 
@@ -19,7 +20,7 @@ def seq():
 
 
 def _source(seq, **errors) -> tuple[OracleSource, torch.Generator]:
-    source = OracleSource(seq.times, seq.inv_depth, seq.poses, **errors)
+    source = (PerturbedOracle if errors else OracleSource)(seq.times, seq.inv_depth, seq.poses, **errors)
     intr = torch.tensor([seq.calib.fx, seq.calib.fy, seq.calib.cx, seq.calib.cy]) / 4
     source.reset(CAPACITY, PATCHES, intr, (seq.calib.height, seq.calib.width))
     g = torch.Generator().manual_seed(0)
@@ -65,7 +66,7 @@ def test_a_new_frame_gets_new_errors_and_outliers_stay_in_range(seq):
 
 def test_invalid_error_settings_are_refused(seq):
     with pytest.raises(ValueError, match="outlier_rate"):
-        OracleSource(seq.times, seq.inv_depth, seq.poses, outlier_rate=1.5)
+        PerturbedOracle(seq.times, seq.inv_depth, seq.poses, outlier_rate=1.5)
 
 
 def test_observed_patches_get_the_revisions_of_the_oracles_own(seq):
@@ -111,7 +112,7 @@ def test_capture_range_leaves_far_edges_unrevised_and_unweighted(seq):
     assert torch.equal(delta[near], truth[near]) and torch.equal(weight[near], torch.ones_like(weight[near]))
     assert not delta[~near].any() and not weight[~near].any()
     with pytest.raises(ValueError, match="capture_px"):
-        OracleSource(seq.times, seq.inv_depth, seq.poses, capture_px=0.0)
+        PerturbedOracle(seq.times, seq.inv_depth, seq.poses, capture_px=0.0)
 
 
 def test_far_weight_and_exact_frames(seq):
@@ -133,4 +134,12 @@ def test_far_weight_and_exact_frames(seq):
     _, delta, weight = late.update(torch.zeros(PATCHES, 0), coords, edges)
     assert not weight[far].any() and not torch.allclose(delta[~far], truth[~far])
     with pytest.raises(ValueError, match="far_weight"):
-        OracleSource(seq.times, seq.inv_depth, seq.poses, far_weight=2.0)
+        PerturbedOracle(seq.times, seq.inv_depth, seq.poses, far_weight=2.0)
+
+
+def test_the_perturbed_oracle_without_errors_is_the_exact_one(seq):
+    exact, _ = _source(seq)
+    plain, _ = _source(seq, noise_px=0.0)
+    assert isinstance(plain, PerturbedOracle)
+    for src, dst in [(0, 2), (1, 0), (2, 1)]:
+        assert torch.equal(_delta(plain, src, dst), _delta(exact, src, dst))

@@ -6,7 +6,6 @@
   (also :meth:`DEVONet.correlation` / :meth:`DEVONet.pyramid`).
 - :func:`load_checkpoint` / :func:`save_checkpoint`: official and eventvo checkpoint files.
 - :func:`network_cost`: parameters and multiply-accumulates.
-- :func:`widen`: a trained network at larger encoder/matching widths, computing the same.
 """
 
 from .checkpoint import infer_config, load_checkpoint, save_checkpoint
@@ -15,7 +14,6 @@ from .flops import NetworkCost, network_cost
 from .network import DEVONet, PatchifyOutput, Patchifier
 from .selector import Scorer, event_gradient, select_patches
 from .update import UpdateOperator
-from .widen import can_widen, widen
 
 __all__ = [
     "DEVONet",
@@ -29,12 +27,10 @@ __all__ = [
     "SamplingConfig",
     "Scorer",
     "UpdateOperator",
-    "can_widen",
     "event_gradient",
     "infer_config",
     "load_checkpoint",
     "network_cost",
     "save_checkpoint",
     "select_patches",
-    "widen",
 ]

@@ -261,10 +261,8 @@ class RunConfig:
         validation_sequences: at most this many validation sequences per run.
         vo_config: tracker preset or YAML for validation (None: ``paper`` for the paper's network
             size, ``cpu-fast`` for smaller ones).
-        init: checkpoint to fine-tune from (an eventvo checkpoint or the official DEVO file).
-            A checkpoint whose network is narrower than ``model`` in ``encoder_dim`` or
-            ``matching_dim`` (and equal otherwise) is widened to it without changing what it
-            computes (:func:`eventvo.model.widen`).
+        init: checkpoint to fine-tune from (an eventvo checkpoint or the official DEVO file),
+            of the size of ``model``.
         tensorboard: write tensorboard logs (needs the ``tensorboard`` package, ``eventvo[train]``).
     """
 

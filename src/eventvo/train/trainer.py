@@ -37,7 +37,6 @@ from ..errors import CheckpointError, ConfigError, InputError
 from ..fileio import atomic_path
 from ..model.checkpoint import load_checkpoint, save_checkpoint
 from ..model.network import DEVONet
-from ..model.widen import can_widen, widen
 from .config import TrainConfig
 from .dataset import ClipDataset, StepSampler, find_sequences
 from .ddp import DistContext, init_distributed, mean_over_processes, shutdown, wrap
@@ -382,13 +381,11 @@ class _Mean:
 
 
 def _initial_weights(config: TrainConfig) -> DEVONet:
-    """The network of ``run.init``, widened to ``model`` where it is a narrower one."""
+    """The network of ``run.init``, at the size of ``model``."""
     loaded, _ = load_checkpoint(config.run.init)
     if loaded.config == config.model:
         return loaded
-    if can_widen(loaded.config, config.model):
-        return widen(loaded, config.model)
-    # Any other difference (e.g. sampling settings, or an official file's inferred config):
+    # Any difference (e.g. sampling settings, or an official file's inferred config):
     # the weights loaded into the configured size, which reports what does not fit.
     loaded, _ = load_checkpoint(config.run.init, config=config.model)
     return loaded

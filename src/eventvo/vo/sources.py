@@ -216,51 +216,25 @@ class OracleSource(UpdateSource):
     Voxel grids must be stamped exactly at the times of the depth maps (e.g. windows between
     consecutive depth times, stamped at the closing one), and must not be cropped.
 
-    To measure how much flow error the back-end tolerates, the targets can be perturbed the way a
-    network errs: every edge (patch, target frame) gets one fixed offset for its whole life, drawn
-    N(0, ``noise_px``^2) per component, or with probability ``outlier_rate`` uniform in
-    ±``outlier_px`` (weights stay 1: an untrained confidence). ``capture_px`` mimics a network's
-    limited reach: an edge whose current reprojection is further than that from the truth is not
-    revised and gets weight ``far_weight`` (0: a perfectly rejected edge the correlation cannot
-    see; > 0: a confidence that does not reject it fully). With ``exact_frames`` K, all of these
-    apply only once more than K grids were seen (extracted or observed): an exact initialisation.
-
     Args:
         stamps_us: (K,) int64 times of the depth maps, µs.
         inv_depth: (K, H, W) inverse z-depth, 1/m (0: no surface).
         poses: (K, 7) camera-to-world poses at ``stamps_us``.
         bins: temporal bins of the voxel grids the tracker is fed.
         patch_size: side P of the patches.
-        noise_px: standard deviation of the per-edge target error, px at 1/4 resolution.
-        outlier_rate: share of edges whose error is an outlier instead.
-        outlier_px: half-width of the outliers' uniform error, px at 1/4 resolution.
-        capture_px: largest distance from the truth an edge is revised from, px at 1/4 resolution.
-        far_weight: weight of the edges beyond ``capture_px``.
-        exact_frames: grids tracked with the exact oracle before the errors and the reach apply.
     """
 
     hidden_dim = 0
 
-    def __init__(self, stamps_us: np.ndarray, inv_depth: np.ndarray, poses: np.ndarray, bins: int = 5, patch_size: int = 3,
-                 noise_px: float = 0.0, outlier_rate: float = 0.0, outlier_px: float = 4.0,
-                 capture_px: float = float("inf"), far_weight: float = 0.0, exact_frames: int = 0):
+    def __init__(self, stamps_us: np.ndarray, inv_depth: np.ndarray, poses: np.ndarray, bins: int = 5,
+                 patch_size: int = 3):
         self._index = {int(t): k for k, t in enumerate(np.asarray(stamps_us, np.int64))}
         self._inv_depth = np.asarray(inv_depth, np.float32)
         self._poses = np.asarray(poses, np.float64)
         if self._inv_depth.ndim != 3 or len(self._inv_depth) != len(self._index) or self._poses.shape != (len(self._index), 7):
             raise ValueError("stamps_us (K,), inv_depth (K, H, W) and poses (K, 7) must describe the same K frames")
-        if noise_px < 0 or not 0 <= outlier_rate <= 1 or outlier_px < 0 or not capture_px > 0:
-            raise ValueError("noise_px and outlier_px must be >= 0, outlier_rate in [0, 1] and capture_px > 0")
-        if not 0 <= far_weight <= 1 or exact_frames < 0:
-            raise ValueError("far_weight must be in [0, 1] and exact_frames >= 0")
         self.bins = bins
         self.patch_size = patch_size
-        self.noise_px = noise_px
-        self.outlier_rate = outlier_rate
-        self.outlier_px = outlier_px
-        self.capture_px = capture_px
-        self.far_weight = far_weight
-        self.exact_frames = exact_frames
 
     @property
     def frames_seen(self) -> int:
@@ -268,11 +242,10 @@ class OracleSource(UpdateSource):
         return self._seen
 
     @classmethod
-    def from_simulation(cls, result, bins: int = 5, patch_size: int = 3, **errors: float) -> OracleSource:
+    def from_simulation(cls, result, bins: int = 5, patch_size: int = 3, **options) -> OracleSource:
         """From a :class:`eventvo.sim.sequence.SimResult` (its depth maps and their poses);
-        ``errors``: ``noise_px``, ``outlier_rate``, ``outlier_px``, ``capture_px``, ``far_weight``,
-        ``exact_frames``."""
-        return cls(result.depth_t, result.inv_depth, result.depth_poses, bins, patch_size, **errors)
+        ``options`` go to the constructor (a subclass's own)."""
+        return cls(result.depth_t, result.inv_depth, result.depth_poses, bins, patch_size, **options)
 
     def reset(self, capacity: int, patches_per_frame: int, intrinsics: Tensor, image_size: tuple[int, int]) -> None:
         if tuple(image_size) != self._inv_depth.shape[1:]:
@@ -287,24 +260,6 @@ class OracleSource(UpdateSource):
         self._centres = np.zeros((capacity, patches_per_frame, 2))
         self._disp = np.zeros((capacity, patches_per_frame))
         self._pose = np.zeros((capacity, 7))
-        # (source slot, patch, target slot, 2) fixed target errors; None for the exact oracle.
-        perturbed = self.noise_px > 0 or self.outlier_rate > 0
-        self._error = np.zeros((capacity, patches_per_frame, capacity, 2)) if perturbed else None
-
-    def _draw_errors(self, slot: int, generator: torch.Generator) -> None:
-        """New fixed errors of the edges from and into ``slot`` (its frame is new)."""
-        if self._error is None:
-            return
-        cap, m = self._error.shape[:2]
-
-        def draw(shape: tuple[int, ...]) -> np.ndarray:
-            noise = torch.randn(shape, generator=generator, device=generator.device, dtype=torch.float64) * self.noise_px
-            wild = (torch.rand(shape, generator=generator, device=generator.device, dtype=torch.float64) * 2 - 1) * self.outlier_px
-            hit = torch.rand(shape[:-1], generator=generator, device=generator.device) < self.outlier_rate
-            return torch.where(hit[..., None], wild, noise).cpu().numpy()
-
-        self._error[slot] = draw((m, cap, 2))
-        self._error[:, :, slot] = draw((cap, m, 2))
 
     def _frame(self, t_us: int) -> int:
         k = self._index.get(int(t_us))
@@ -321,7 +276,7 @@ class OracleSource(UpdateSource):
             t_us: the frame's timestamp, µs (a depth time).
             slot: the frame's slot.
             centres: (M, 2) patch centres x, y at feature resolution (1/4), px.
-            generator: source of the per-edge errors (unused by the exact oracle).
+            generator: unused by the exact oracle (a subclass may draw from it).
         """
         self._seen += 1
         k = self._frame(t_us)
@@ -330,7 +285,6 @@ class OracleSource(UpdateSource):
         self._centres[slot] = centres
         self._disp[slot] = depth[px[:, 1], px[:, 0]]
         self._pose[slot] = self._poses[k]
-        self._draw_errors(slot, generator)
 
     def extract(self, voxel: Tensor, t_us: int, slot: int, generator: torch.Generator) -> Tensor:
         k = self._frame(t_us)
@@ -352,7 +306,18 @@ class OracleSource(UpdateSource):
         patches = np.stack([px, py, np.ones_like(px)], axis=1).astype(np.float32)
         return torch.from_numpy(patches).to(voxel.device)
 
-    def update(self, hidden: Tensor, coords: Tensor, edges: Edges) -> tuple[Tensor, Tensor, Tensor]:
+    def truth(self, coords: Tensor, edges: Edges) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The exact revision of every edge.
+
+        Args:
+            coords: (E, P, P, 2) current reprojections of the edges' patches, px at 1/4 resolution.
+            edges: the E edges.
+
+        Returns:
+            target (E, 2) float64 true reprojection of the patch centre, current (E, 2) float64
+            the centre's current reprojection, valid (E,) bool: the patch sees a surface that lies
+            in front of the target camera.
+        """
         src = edges.src_slot.cpu().numpy()
         dst = edges.dst_slot.cpu().numpy()
         p = edges.patch.cpu().numpy()
@@ -360,20 +325,23 @@ class OracleSource(UpdateSource):
         seen = disp > 0
         target, front = _true_reprojection(self._centres[src, p], np.where(seen, disp, 1.0), self._pose[src],
                                            self._pose[dst], self._intrinsics)
-        valid = seen & front
         c = self.patch_size // 2
         current = coords[:, c, c].double().cpu().numpy()
-        weight = valid.astype(np.float64)
-        if self._seen > self.exact_frames:
-            far = valid & (np.linalg.norm(target - current, axis=1) > self.capture_px)
-            valid &= ~far
-            weight = np.where(far, self.far_weight, weight)
-            if self._error is not None:
-                target = target + self._error[src, p, dst]
+        return target, current, seen & front
+
+    @staticmethod
+    def revisions(target: np.ndarray, current: np.ndarray, valid: np.ndarray, weight: np.ndarray,
+                  device: torch.device) -> tuple[Tensor, Tensor]:
+        """(E, 2) float32 revisions ``target - current`` (0 where not ``valid``) and (E, 2) float32
+        weights from (E,) ``weight``, on ``device``."""
         delta = np.where(valid[:, None], target - current, 0.0)
         weight = np.repeat(weight[:, None], 2, axis=1)
-        dev = coords.device
-        return hidden, torch.from_numpy(delta).float().to(dev), torch.from_numpy(weight).float().to(dev)
+        return torch.from_numpy(delta).float().to(device), torch.from_numpy(weight).float().to(device)
+
+    def update(self, hidden: Tensor, coords: Tensor, edges: Edges) -> tuple[Tensor, Tensor, Tensor]:
+        target, current, valid = self.truth(coords, edges)
+        delta, weight = self.revisions(target, current, valid, valid.astype(np.float64), coords.device)
+        return hidden, delta, weight
 
 
 __all__ = ["Edges", "NetworkSource", "OracleSource", "UpdateSource"]

@@ -38,6 +38,7 @@ from ..events.calibration import Calibration
 from ..events.container import EventArray
 from ..events.undistort import Undistorter, new_pinhole, pinhole_voxel_grid
 from ..events.voxel import nonzero_counts, normalize_voxels
+from ..events.windows import fixed_duration
 from ..geometry.lie import se3_identity, se3_inverse
 from ..memory import RowBuffer
 from ..model.encoders import feature_size
@@ -472,7 +473,12 @@ class Tracker:
 
 @dataclass
 class _EventWindows:
-    """Cuts a stream of event chunks into back-to-back windows and voxelises them."""
+    """Cuts a stream of event chunks into back-to-back windows and voxelises them.
+
+    The windows are :func:`~eventvo.events.windows.fixed_duration`'s over the events received so
+    far, from the first event on; a window is given out once an event at or after its end has
+    arrived, and its events are then let go.
+    """
 
     calib: Calibration
     undistorter: Undistorter | None
@@ -497,13 +503,14 @@ class _EventWindows:
         if self._t0 is None:
             self._t0 = events.t_start
         self._pending.append(events)
-        out = []
-        while self._last_t >= self._t0 + self.window_us:
-            pending = _concat(self._pending)
-            cut = pending.index_at(self._t0 + self.window_us)
-            out.append((self._t0 + self.window_us // 2, self._voxel(pending.slice_index(0, cut))))
-            self._pending = [pending.slice_index(cut, len(pending))]
-            self._t0 += self.window_us
+        if self._last_t < self._t0 + self.window_us:
+            return []
+        pending = _concat(self._pending)
+        windows = fixed_duration(pending, self.window_us, t_start_us=self._t0)
+        done = windows.select(windows.t_end <= self._last_t)
+        out = [(int(done.stamp[k]), self._voxel(done.events(pending, k))) for k in range(len(done))]
+        self._pending = [pending.slice_index(int(done.stop[-1]), len(pending))]
+        self._t0 = int(done.t_end[-1])
         return out
 
     def flush(self) -> list[tuple[int, Tensor]]:
