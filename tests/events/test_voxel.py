@@ -190,15 +190,10 @@ def test_std_normalisation():
     assert not torch.allclose(pooled, out)
 
 
-def test_std_normalisation_kernels_match_the_torch_path():
-    """CPU float32 without gradient takes the numba kernels; a gradient or float16 takes torch."""
+def test_nonzero_counts_per_group_and_empty_groups():
     rng = np.random.default_rng(6)
     grids = torch.stack([voxel_grid(*_random_events(rng, 2000, 30, 40, floats=True), 30, 40) for _ in range(4)])
     grids[3] = 0.0
-    fast = normalize_std(grids.view(2, 2, *grids.shape[1:]), dims=3)
-    slow = normalize_std(grids.view(2, 2, *grids.shape[1:]).clone().requires_grad_(), dims=3)
-    assert torch.equal(fast, slow.detach())
-    assert torch.equal(normalize_std(grids, dims=4), normalize_std(grids.clone().requires_grad_(), dims=4).detach())
     counts = nonzero_counts(grids.view(2, 2, *grids.shape[1:]))
     assert counts.dtype == torch.int64 and counts.shape == (2, 2)
     assert counts.flatten().tolist() == [int(torch.count_nonzero(g)) for g in grids]
@@ -267,8 +262,7 @@ def _event_order_voxel_grid(x, y, t, p, height, width, bins):
 
 @pytest.mark.parametrize(("n", "bins"), [(5000, 2), (3000, 5), (50, 1)])
 def test_float_coordinates_equal_event_order_sum(n, bins):
-    # bins=2 puts ~all events in one time bin: several of the kernel's blocks, with prefetching
-    # across them; awkward events (borders, NaN, inf, last bin) interleave with interior ones.
+    # bins=2 puts ~all events in one time bin: several of the kernel's blocks; awkward events (borders, NaN, inf, last bin) interleave with interior ones.
     x, y, t, p = _awkward_float_events(np.random.default_rng(n), n, 20, 30, 40_000)
     assert torch.equal(voxel_grid(x, y, t, p, 20, 30, bins), _event_order_voxel_grid(x, y, t, p, 20, 30, bins))
 

@@ -5,8 +5,8 @@ from __future__ import annotations
 import pytest
 import torch
 
-from eventvo.geometry import flow_mag, se3_compose, se3_exp, se3_inverse, se3_log, se3_retr, transform
-from eventvo.geometry.kernels import se3_log_relative, se3_retract
+from eventvo.geometry import flow_mag, se3_exp, se3_retr
+from eventvo.geometry.kernels import se3_retract
 from eventvo.geometry.lie import small_angle_sq
 
 
@@ -31,20 +31,6 @@ def _graph(dtype, frames=5, patches=30, seed=0):
     return poses, patches_, intrinsics, ii, jj, kk
 
 
-@pytest.mark.parametrize("dtype,tol", [(torch.float64, 1e-9), (torch.float32, 2e-3)])
-@pytest.mark.parametrize("translation_only", [False, True])
-def test_numba_reprojection_matches_the_torch_path(dtype, tol, translation_only):
-    poses, patches, intrinsics, ii, jj, kk = _graph(dtype)
-    fast = transform(poses, patches, intrinsics, ii, jj, kk, translation_only=translation_only)
-    slow = transform(poses.clone().requires_grad_(), patches, intrinsics, ii, jj, kk,
-                     translation_only=translation_only)
-    assert fast[0].dtype == dtype and fast[0].shape == slow[0].shape
-    assert (fast[1] == slow[1]).all()
-    assert (~fast[1]).any() and fast[1].any()  # both kinds of points were tested
-    # px at ~60 px focal length; float32 loses digits where the clamped depth divides
-    torch.testing.assert_close(fast[0], slow[0].detach(), rtol=tol, atol=tol)
-
-
 def test_numba_flow_magnitude_matches_the_torch_path():
     poses, patches, intrinsics, ii, jj, kk = _graph(torch.float64)
     fast = flow_mag(poses, patches, intrinsics, ii, jj, kk)
@@ -65,16 +51,3 @@ def test_numba_retraction_matches_se3_retr(dtype, tol):
     torch.testing.assert_close(torch.from_numpy(out), se3_retr(poses, dx), rtol=tol, atol=tol)
 
 
-@pytest.mark.parametrize("dtype,tol", [(torch.float64, 1e-10), (torch.float32, 2e-5)])
-@pytest.mark.parametrize("angle", [0.0, 1e-5, 1e-3, 0.05, 0.3, 1.5, 3.0])
-def test_numba_relative_log_matches_se3_log(dtype, tol, angle):
-    """Both branches of both series (the quaternion's and V^-1's), up to a half turn; a
-    relative rotation beyond it comes back as the shorter one, as se3_log gives it."""
-    g = torch.Generator().manual_seed(1)
-    b = se3_exp(torch.randn(6, generator=g, dtype=dtype))
-    axis = torch.randn(3, generator=g, dtype=dtype)
-    step = torch.cat([torch.randn(3, generator=g, dtype=dtype), angle * axis / axis.norm()])
-    a = se3_compose(se3_exp(step), b)
-    out = torch.empty(6, dtype=dtype)
-    se3_log_relative(a.numpy(), b.numpy(), small_angle_sq(dtype), out.numpy())
-    torch.testing.assert_close(out, se3_log(se3_compose(a, se3_inverse(b))), rtol=tol, atol=tol)

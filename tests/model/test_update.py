@@ -34,19 +34,8 @@ def test_trajectory_neighbours_match_loop(seed):
     if seed % 2:  # repeated (patch, frame) pairs: ties go by edge order
         kk, jj = torch.cat([kk, kk[:7]]), torch.cat([jj, jj[:7]])
     want_prev, want_next = loop_neighbours(kk, jj)
-    for kernel in ("auto", "torch"):
-        prev, nxt = trajectory_neighbours(kk, jj, kernel=kernel)
-        assert torch.equal(prev, want_prev) and torch.equal(nxt, want_next)
-
-
-@pytest.mark.parametrize("seed", range(4))
-def test_group_index_kernels_agree(seed):
-    """The dense table (CPU) against torch.unique, also for keys too sparse for the table."""
-    ii, jj, kk = random_graph(seed, patches=30, frames=9, edges=200)
-    for keys in ((kk,), (ii, jj), (kk * 1000,)):
-        fast, n_fast = group_index(*keys)
-        slow, n_slow = group_index(*keys, kernel="torch")
-        assert torch.equal(fast, slow) and n_fast == n_slow
+    prev, nxt = trajectory_neighbours(kk, jj)
+    assert torch.equal(prev, want_prev) and torch.equal(nxt, want_next)
 
 
 def test_neighbours_ignore_frame_gaps():

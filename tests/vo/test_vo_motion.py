@@ -29,15 +29,3 @@ def test_relative_pose():
     b = se3_exp(torch.tensor([-0.1, 0.4, 0.2, -0.2, 0.1, 0.0], dtype=torch.float64))
     want = se3_to_matrix(a).numpy() @ np.linalg.inv(se3_to_matrix(b).numpy())
     np.testing.assert_allclose(se3_to_matrix(relative_pose(a, b)).numpy(), want, atol=1e-12)
-
-
-def test_the_numba_prediction_matches_the_torch_path():
-    """CPU tensors without gradient take the kernels; with a gradient, torch's lie ops."""
-    for dtype, tol in ((torch.float64, 1e-12), (torch.float32, 1e-6)):
-        before = se3_exp(torch.tensor([0.1, -0.2, 0.3, 0.5, 0.1, -0.2], dtype=dtype))
-        for step in (torch.tensor([0.2, 0.1, -0.1, 0.3, -0.4, 0.8]), torch.tensor([0.02, 0.01, 0.0, 1e-4, 0.0, 2e-4])):
-            last = se3_from_matrix(se3_to_matrix(se3_exp(step.to(dtype))) @ se3_to_matrix(before))
-            fast = predict_pose(last, before, "damped_linear", 0.5)
-            slow = predict_pose(last.clone().requires_grad_(), before, "damped_linear", 0.5)
-            assert fast.dtype == dtype and not fast.requires_grad
-            torch.testing.assert_close(fast, slow.detach(), rtol=tol, atol=tol)

@@ -24,11 +24,7 @@ from collections.abc import Callable
 import numba
 import numpy as np
 import torch
-from llvmlite import ir
-from numba.core import cgutils, types
-from numba.extending import intrinsic
 
-from ..kernels import numba_applies
 from .container import EventArray
 
 
@@ -97,33 +93,8 @@ def _accumulate_int(x, y, t, p, t0, scale, duration, bins, height, width, out):
                 out[j + u_hw] += np.float32(pol * (1.0 - abs((ft + 1.0) - tn)))
 
 
-@intrinsic
-def _prefetch_for_write(typingctx, array, index):
-    """Hint the CPU to bring ``array[index]`` into its caches for writing (``llvm.prefetch``).
-
-    A hint only: it never faults and never changes a value.
-    """
-    if not (isinstance(array, types.Array) and array.ndim == 1 and isinstance(index, types.Integer)):
-        return None
-
-    def codegen(context, builder, signature, args):
-        array_type = signature.args[0]
-        array_struct = context.make_array(array_type)(context, builder, args[0])
-        pointer = cgutils.get_item_pointer(context, builder, array_type, array_struct, [args[1]])
-        i8p, i32 = ir.IntType(8).as_pointer(), ir.IntType(32)
-        fn_type = ir.FunctionType(ir.VoidType(), [i8p, i32, i32, i32])
-        fn = cgutils.get_or_insert_function(builder.module, fn_type, "llvm.prefetch.p0i8")
-        # (address, write, locality 3 = keep in all cache levels, data cache)
-        builder.call(fn, [builder.bitcast(pointer, i8p), i32(1), i32(3), i32(1)])
-        return context.get_dummy_value()
-
-    return types.void(array, index), codegen
-
-
 #: Events per block of the float kernel: the block's weights (8 x 1024 float32) and indices stay in cache.
 _BLOCK = 1024
-#: How many events ahead the float kernel prefetches the voxels it will add to.
-_AHEAD = 32
 
 
 @numba.njit(nogil=True, cache=True)
@@ -170,7 +141,7 @@ def _block_weights(x, y, t, p, start, m, t0, scale, duration, b, interior_bin, w
         # Also false for NaN coordinates.
         inside = interior_bin & (fx >= 0.0) & (fx <= x_in) & (fy >= 0.0) & (fy <= y_in)
         interior[e] = inside
-        # A valid voxel for every event (the prefetch reads it), exact in float64.
+        # Exact in float64; a non-interior event's index is not used.
         index[e] = np.uint64(base + (fy * w + fx if inside else 0.0))
 
 
@@ -205,23 +176,13 @@ def _splat_clipped(x, y, t, p, i, t0, scale, duration, b, bins, height, width, o
                 out[j] += np.float32(wxy * wt[dt])
 
 
-@numba.njit(nogil=True, cache=True, inline="always")
-def _prefetch_corners(out, j, u_w, u_hw):
-    _prefetch_for_write(out, j)
-    _prefetch_for_write(out, j + u_w)
-    _prefetch_for_write(out, j + u_hw)
-    _prefetch_for_write(out, j + u_hw + u_w)
-
-
 @numba.njit(nogil=True, cache=True)
 def _accumulate_float(x, y, t, p, t0, scale, duration, bins, height, width, out):
     """Float coordinates: the 8 trilinear corners of each event, weights as the reference computes them.
 
     Time bin by time bin (``_bin_starts``) and ``_BLOCK`` events at a time: the block's weights
-    and voxel indices first (vectorised, :func:`_block_weights`), then the adds, in event order,
-    prefetching the voxels of the event ``_AHEAD`` places later so that the cache misses of
-    scattered events overlap instead of stalling one after the other. The grid is the same, bit for
-    bit, as adding each event's corners in event order.
+    and voxel indices first (vectorised, :func:`_block_weights`), then the adds, in event order.
+    The grid is the same, bit for bit, as adding each event's corners in event order.
     """
     # Unsigned indices: numba then skips its negative-index wrap-around on every store.
     u_hw = np.uint64(height * width)
@@ -237,11 +198,7 @@ def _accumulate_float(x, y, t, p, t0, scale, duration, bins, height, width, out)
             _block_weights(
                 x, y, t, p, start, m, t0, scale, duration, b, b + 1 < bins, width, height, weights, index, interior
             )
-            for e in range(min(_AHEAD, m)):
-                _prefetch_corners(out, index[e], u_w, u_hw)
             for e in range(m):
-                if e + _AHEAD < m:
-                    _prefetch_corners(out, index[e + _AHEAD], u_w, u_hw)
                 if not interior[e]:
                     _splat_clipped(x, y, t, p, start + e, t0, scale, duration, b, bins, height, width, out)
                     continue
@@ -321,43 +278,9 @@ def _flat(voxels: torch.Tensor, dims: int) -> torch.Tensor:
     return voxels.flatten(voxels.dim() - dims)
 
 
-@numba.njit(nogil=True, cache=True)
-def _nonzero_counts(flat, out):
-    """out[g] = number of non-zero values in row g of flat (G, L) float32."""
-    for g in range(flat.shape[0]):
-        row = flat[g]
-        count = 0
-        for i in range(row.shape[0]):
-            count += 1 if row[i] != 0.0 else 0  # vectorises, unlike a sum of booleans
-        out[g] = count
-
-
-@numba.njit(nogil=True, cache=True)
-def _standardise(flat, mean, std, out):
-    """out = (flat != 0) * (flat - mean) / std per row, in float32 with torch's operation order
-    (so the values are bit-identical to the torch expression of :func:`normalize_std`)."""
-    one, zero = np.float32(1.0), np.float32(0.0)
-    for g in range(flat.shape[0]):
-        m, s = mean[g], std[g]
-        for i in range(flat.shape[1]):
-            v = flat[g, i]
-            out[g, i] = ((one if v != 0.0 else zero) * (v - m)) / s
-
-
-def _kernel_rows(flat: torch.Tensor) -> np.ndarray:
-    """(G, L) contiguous numpy rows of a flattened (..., L) CPU tensor, as the kernels take them."""
-    return np.ascontiguousarray(flat.detach().reshape(-1, flat.shape[-1]).numpy())
-
-
 def nonzero_counts(voxels: torch.Tensor, dims: int = 3) -> torch.Tensor:
     """Non-zero voxels (...,) int64 per group of the ``dims`` trailing dimensions of (..., bins, H, W)."""
-    flat = _flat(voxels, dims)
-    if not (numba_applies(flat) and flat.numel()):
-        return (flat != 0.0).sum(dim=-1)
-    rows = _kernel_rows(flat)
-    out = np.empty(rows.shape[0], np.int64)
-    _nonzero_counts(rows, out)
-    return torch.from_numpy(out).view(flat.shape[:-1])
+    return (_flat(voxels, dims) != 0.0).sum(dim=-1)
 
 
 def normalize_std(voxels: torch.Tensor, dims: int = 3) -> torch.Tensor:
@@ -380,12 +303,6 @@ def normalize_std(voxels: torch.Tensor, dims: int = 3) -> torch.Tensor:
     var = torch.sum(flat**2, dim=-1, dtype=torch.float32) / count - mean**2
     # inf, not 1, for degenerate groups: (v - mean) / inf is exactly 0 and never NaN.
     std = torch.where(var > 0, torch.sqrt(var.clamp(min=0)), torch.full_like(var, float("inf")))
-    if numba_applies(flat, mean, std) and flat.numel():
-        # the comparisons and masks of the torch expression took most of the time on a CPU
-        rows = _kernel_rows(flat)
-        out = np.empty_like(rows)
-        _standardise(rows, mean.reshape(-1).numpy(), std.reshape(-1).numpy(), out)
-        return torch.from_numpy(out).view(voxels.shape)
     mask = (flat != 0.0).type_as(flat)
     out = mask * (flat - mean[..., None]) / std[..., None]
     return out.view(voxels.shape)

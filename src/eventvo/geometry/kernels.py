@@ -99,51 +99,6 @@ def se3_retract(poses, dx, small_angle_sq):  # pragma: no cover - compiled
 
 
 @numba.njit(cache=True, nogil=True)
-def se3_log_relative(a, b, small_angle_sq, out):  # pragma: no cover - compiled
-    """``out = Log(a * b^-1)`` (6,) (tau, phi) for (7,) poses a, b, as
-    ``se3_log(se3_compose(a, se3_inverse(b)))`` of :mod:`eventvo.geometry.lie` (rotation angle
-    <= pi, the same series below ``small_angle_sq``)."""
-    # q = qa * conj(qb)
-    ax, ay, az, aw = a[3], a[4], a[5], a[6]
-    bx, by, bz, bw = -b[3], -b[4], -b[5], b[6]
-    cr = cross3(ax, ay, az, bx, by, bz)
-    qx = aw * bx + bw * ax + cr[0]
-    qy = aw * by + bw * ay + cr[1]
-    qz = aw * bz + bw * az + cr[2]
-    qw = aw * bw - (ax * bx + ay * by + az * bz)
-    # t = ta - R(q) tb
-    uv = cross3(qx, qy, qz, b[0], b[1], b[2])
-    uv = (2.0 * uv[0], 2.0 * uv[1], 2.0 * uv[2])
-    quv = cross3(qx, qy, qz, uv[0], uv[1], uv[2])
-    t = (a[0] - (b[0] + qw * uv[0] + quv[0]), a[1] - (b[1] + qw * uv[1] + quv[1]),
-         a[2] - (b[2] + qw * uv[2] + quv[2]))
-    # so3_log
-    if qw < 0:
-        qx, qy, qz, qw = -qx, -qy, -qz, -qw
-    n_sq = qx * qx + qy * qy + qz * qz
-    if n_sq < small_angle_sq:
-        x_sq = n_sq / (qw * qw)
-        factor = 2.0 * (1.0 - x_sq * (1.0 / 3.0 - x_sq * (1.0 / 5.0 - x_sq / 7.0))) / qw
-    else:
-        n = math.sqrt(n_sq)
-        factor = 2.0 * math.atan2(n, qw) / n
-    px, py, pz = factor * qx, factor * qy, factor * qz
-    # V^-1 = I - K/2 + c K^2
-    theta_sq = px * px + py * py + pz * pz
-    if theta_sq < small_angle_sq:
-        c = 1.0 / 12.0 + theta_sq / 720.0 + theta_sq * theta_sq / 30240.0
-    else:
-        half = 0.5 * math.sqrt(theta_sq)
-        c = (1.0 - half * math.cos(half) / math.sin(half)) / theta_sq
-    pt = cross3(px, py, pz, t[0], t[1], t[2])
-    ppt = cross3(px, py, pz, pt[0], pt[1], pt[2])
-    out[0] = t[0] - 0.5 * pt[0] + c * ppt[0]
-    out[1] = t[1] - 0.5 * pt[1] + c * ppt[1]
-    out[2] = t[2] - 0.5 * pt[2] + c * ppt[2]
-    out[3], out[4], out[5] = px, py, pz
-
-
-@numba.njit(cache=True, nogil=True)
 def _pair_table(poses, translation_only):  # pragma: no cover - compiled
     """rot (N * N, 3, 3), trans (N * N, 3) of G_ij for every pair, at j * N + i (the identity
     rotation with ``translation_only``): every patch of a frame meets the same few frames."""
@@ -185,34 +140,6 @@ def pixel(x, y, z, fx, fy, cx, cy, proj_min_depth):  # pragma: no cover - compil
 
 
 @numba.njit(cache=True, nogil=True)
-def reproject(poses, patches, intrinsics, ii, jj, kk, translation_only, min_depth, proj_min_depth, coords,
-              valid):  # pragma: no cover - compiled
-    """:func:`eventvo.geometry.projective.transform` without Jacobians for one batch element.
-
-    poses (N, 7), patches (M, 3, P, P), intrinsics (N, 4), ii, jj, kk (E,) int64; writes coords
-    (E, P, P, 2) and valid (E, P, P) bool. ``translation_only`` replaces the relative rotation by
-    the identity; ``min_depth`` and ``proj_min_depth`` are the module's thresholds
-    (``MIN_DEPTH``, ``PROJ_MIN_DEPTH``), passed in because that module dispatches here.
-    """
-    n = poses.shape[0]
-    size = patches.shape[-1]
-    rot, trans = _pair_table(poses, translation_only)
-    for e in range(ii.shape[0]):
-        i, j, k = ii[e], jj[e], kk[e]
-        r, t = rot[j * n + i], trans[j * n + i]
-        for a in range(size):
-            for b in range(size):
-                xn = (patches[k, 0, a, b] - intrinsics[i, 2]) / intrinsics[i, 0]
-                yn = (patches[k, 1, a, b] - intrinsics[i, 3]) / intrinsics[i, 1]
-                x, y, z = move_point(r, t, xn, yn, patches[k, 2, a, b])
-                u, v = pixel(x, y, z, intrinsics[j, 0], intrinsics[j, 1], intrinsics[j, 2], intrinsics[j, 3],
-                             proj_min_depth)
-                coords[e, a, b, 0] = u
-                coords[e, a, b, 1] = v
-                valid[e, a, b] = z > min_depth
-
-
-@numba.njit(cache=True, nogil=True)
 def flow_magnitude(poses, patches, intrinsics, ii, jj, kk, beta, proj_min_depth, out):  # pragma: no cover - compiled
     """:func:`eventvo.geometry.projective.flow_mag` for one batch element: out (E,) the mean
     over each patch's pixels of ``beta * |full flow| + (1 - beta) * |translation-only flow|``."""
@@ -240,5 +167,4 @@ def flow_magnitude(poses, patches, intrinsics, ii, jj, kk, beta, proj_min_depth,
         out[e] = acc / (size * size)
 
 
-__all__ = ["cross3", "flow_magnitude", "move_point", "pair_motions", "pixel", "quat_matrix", "reproject",
-           "se3_log_relative", "se3_retract"]
+__all__ = ["cross3", "flow_magnitude", "move_point", "pair_motions", "pixel", "quat_matrix", "se3_retract"]

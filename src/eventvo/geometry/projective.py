@@ -178,8 +178,6 @@ def transform(
         left retraction of pose ii (B, E, 2, 6) and pose jj (B, E, 2, 6), and w.r.t. the patch's
         inverse depth (B, E, 2, 1). The Jacobians are zero where the centre is not valid.
     """
-    if not jacobian and numba_applies(poses, patches, intrinsics, dtypes=(torch.float32, torch.float64)):
-        return _transform_numba(poses, patches, intrinsics, ii, jj, kk, translation_only)
     # Component-wise arithmetic on (B, E[, P, P]) tensors: on CPU, batched 3 x 3 products and
     # stacking along a last dimension of size 3 or 4 cost several times more than the maths.
     gij, rot = _edge_motions(poses, ii, jj)
@@ -201,19 +199,6 @@ def transform(
     c = patches.shape[-1] // 2
     centre = (moved[0][..., c, c], moved[1][..., c, c], moved[2][..., c, c], d[..., c, c])
     return coords, valid, _centre_jacobians(centre, r, t, intr_j)
-
-
-def _transform_numba(poses: Tensor, patches: Tensor, intrinsics: Tensor, ii: Tensor, jj: Tensor, kk: Tensor,
-                     translation_only: bool) -> tuple[Tensor, Tensor]:
-    """:func:`transform` without Jacobians by :func:`eventvo.geometry.kernels.reproject` (CPU, no
-    gradient): the tracker reprojects its whole graph, and measures the keyframe flow, with one
-    kernel call instead of some sixty small torch ops."""
-    b, e, p = poses.shape[0], ii.numel(), patches.shape[-1]
-    coords = np.empty((b, e, p, p, 2), dtype=poses.numpy().dtype)
-    valid = np.empty((b, e, p, p), dtype=np.bool_)
-    for x, (state, edges) in enumerate(_kernel_inputs(poses, patches, intrinsics, ii, jj, kk)):
-        kernels.reproject(*state, *edges, translation_only, MIN_DEPTH, PROJ_MIN_DEPTH, coords[x], valid[x])
-    return torch.from_numpy(coords), torch.from_numpy(valid)
 
 
 def _kernel_inputs(poses: Tensor, patches: Tensor, intrinsics: Tensor, ii: Tensor, jj: Tensor,

@@ -58,48 +58,20 @@ class GatedResidual(nn.Module):
         return x + self.gate(x) * self.res(x)
 
 
-#: group_index uses a table of the keys when they are below this many times the edge count.
-DENSE_KEYS = 16
-
-
-def group_index(*keys: Tensor, kernel: str = "auto") -> tuple[Tensor, int]:
+def group_index(*keys: Tensor) -> tuple[Tensor, int]:
     """Dense group id (E,) of every edge for the groups of equal key tuples, and the group count.
 
     Ids follow the sorted order of the key tuples.
 
     Args:
         keys: (E,) non-negative int64 keys (e.g. kk, or ii and jj).
-        kernel: ``"auto"`` (a numba table on a CPU when the keys are dense, else torch.unique)
-            or ``"torch"``; the same result.
     """
     key = keys[0]
     for k in keys[1:]:
         # Mixed radix: exact for non-negative keys, unlike a fixed multiplier.
         key = key * (int(k.max()) + 1 if k.numel() else 1) + k
-    if kernel == "auto" and key.device.type == "cpu" and key.numel() and int(key.max()) < DENSE_KEYS * key.numel():
-        # a patch graph's keys are dense: a table instead of torch.unique's sort (5x faster)
-        inverse = np.empty(key.numel(), dtype=np.int64)
-        groups = _dense_groups_kernel(index_array(key), int(key.max()) + 1, inverse)
-        return torch.from_numpy(inverse), groups
     uniq, inverse = torch.unique(key, return_inverse=True)
     return inverse, uniq.numel()
-
-
-@numba.njit(cache=True, nogil=True)
-def _dense_groups_kernel(key, size, inverse):  # pragma: no cover - compiled
-    """inverse[e] = rank of key[e] among the distinct keys (torch.unique's sorted order); returns
-    their count. key (E,) int64 in [0, size)."""
-    ids = np.zeros(size, dtype=np.int64)
-    for e in range(key.shape[0]):
-        ids[key[e]] = 1
-    count = 0
-    for k in range(size):
-        if ids[k]:
-            ids[k] = count
-            count += 1
-    for e in range(key.shape[0]):
-        inverse[e] = ids[key[e]]
-    return count
 
 
 def scatter_softmax_sum(weights_logits: Tensor, values: Tensor, group: Tensor, groups: int) -> Tensor:
@@ -183,7 +155,7 @@ class SoftAgg(nn.Module):
         return self.h(y)[:, group]
 
 
-def trajectory_neighbours(kk: Tensor, jj: Tensor, kernel: str = "auto") -> tuple[Tensor, Tensor]:
+def trajectory_neighbours(kk: Tensor, jj: Tensor) -> tuple[Tensor, Tensor]:
     """Previous and next edge of every edge along its patch's trajectory.
 
     The edges of each patch kk are ordered by target frame jj (ties by edge order); an edge's
@@ -191,17 +163,11 @@ def trajectory_neighbours(kk: Tensor, jj: Tensor, kernel: str = "auto") -> tuple
 
     Args:
         kk, jj: (E,) int64.
-        kernel: ``"auto"`` (numba on a CPU, torch elsewhere) or ``"torch"``; the same result.
 
     Returns:
         prev, next: (E,) int64 edge indices or -1.
     """
     e = kk.numel()
-    if kernel == "auto" and kk.device.type == "cpu" and e:
-        # some ten small torch ops (two stable sorts, masks, scatters) against one kernel call
-        prev_a, next_a = np.empty(e, dtype=np.int64), np.empty(e, dtype=np.int64)
-        _neighbours_kernel(index_array(kk), index_array(jj), prev_a, next_a)
-        return torch.from_numpy(prev_a), torch.from_numpy(next_a)
     prev = torch.full_like(kk, -1)
     nxt = torch.full_like(kk, -1)
     if e == 0:
@@ -212,21 +178,6 @@ def trajectory_neighbours(kk: Tensor, jj: Tensor, kernel: str = "auto") -> tuple
     prev[order[1:][same]] = order[:-1][same]
     nxt[order[:-1][same]] = order[1:][same]
     return prev, nxt
-
-
-@numba.njit(cache=True, nogil=True)
-def _neighbours_kernel(kk, jj, prev, nxt):  # pragma: no cover - compiled
-    """:func:`trajectory_neighbours` for E > 0 edges: the edges in stable (kk, jj) order, then
-    each edge's neighbours in that order within its patch."""
-    span = jj.max() - jj.min() + 1
-    order = np.argsort((kk - kk.min()) * span + (jj - jj.min()), kind="mergesort")
-    prev[:] = -1
-    nxt[:] = -1
-    for x in range(1, order.shape[0]):
-        a, b = order[x - 1], order[x]
-        if kk[a] == kk[b]:
-            prev[b] = a
-            nxt[a] = b
 
 
 class UpdateOperator(nn.Module):
