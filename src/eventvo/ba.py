@@ -30,7 +30,7 @@ import numpy as np
 import torch
 from torch import Tensor
 
-from .geometry.kernels import move_point, pair_motions, pixel, se3_retract
+from .kernels.geometry import move_point, pair_motions, pixel, se3_retract
 from .geometry.lie import se3_adjoint, se3_retr, small_angle_sq
 from .geometry.projective import MIN_DEPTH, PROJ_MIN_DEPTH, relative_poses, transform
 from .kernels import index_array, numba_applies

@@ -28,8 +28,7 @@ EXIT_INTERNAL_ERROR = 1
 
 #: Modules whose numba kernels every tracking run compiles on first use (``cache=True`` keeps them).
 _KERNEL_MODULES = (
-    "eventvo.ba", "eventvo.geometry.kernels", "eventvo.events.voxel", "eventvo.model.correlation",
-    "eventvo.model.encoders", "eventvo.model.update",
+    "eventvo.ba", "eventvo.kernels.geometry", "eventvo.kernels.voxel", "eventvo.kernels.network",
 )  # fmt: skip
 
 

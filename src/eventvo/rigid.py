@@ -23,7 +23,7 @@ def rotation_entries(x, y, z, w):
 
     Plain arithmetic, so that one formula serves numpy arrays (:func:`quat_to_matrix`), torch
     tensors (:func:`eventvo.geometry.lie.quat_to_matrix`) and scalars inside numba kernels
-    (:func:`eventvo.geometry.kernels.quat_matrix`, which jits it).
+    (:func:`eventvo.kernels.geometry.quat_matrix`, which jits it).
     """
     return (
         1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w),

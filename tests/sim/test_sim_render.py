@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from eventvo.events import Calibration
-from eventvo.sim import render as render_mod
+from eventvo.kernels import sim as sim_kernels
 from eventvo.sim.render import RayBundle, RayTiles, Renderer, undistort_pixels
 from eventvo.sim.scene import Illumination, SceneBuilder, SceneConfig, generate_scene
 from eventvo.sim.textures import PHOTOS, TextureAtlas, checkers_texture, mip_pyramid, photo_texture
@@ -74,9 +74,9 @@ def test_tiled_culling_equals_testing_every_rectangle(room_scene, small_calib):
     _, geometry = renderer._in_camera(pose)
     rays = renderer.rays.center
     tiles = renderer.rays.center_tiles
-    tiled = render_mod._cast(rays, tiles.order, tiles.start, tiles.bounds, *geometry)
+    tiled = sim_kernels.cast_rays(rays, tiles.order, tiles.start, tiles.bounds, *geometry)
     one = RayTiles(np.arange(len(rays)), np.array([0, len(rays)]), np.array([[-np.inf, np.inf, -np.inf, np.inf]]))
-    brute = render_mod._cast(rays, one.order, one.start, one.bounds, *geometry)
+    brute = sim_kernels.cast_rays(rays, one.order, one.start, one.bounds, *geometry)
     for a, b in zip(tiled, brute):
         assert np.array_equal(a, b)
     assert (tiled[0] >= 0).all()  # a closed room: every ray hits a wall
@@ -92,12 +92,12 @@ def test_projected_bounds_contain_the_visible_part_tightly():
     v = np.cross(u, rng.normal(size=(n, 3)))
     v /= np.linalg.norm(v, axis=1, keepdims=True)
     size = rng.uniform(0.5, 4, (n, 2))
-    bounds = render_mod._rect_bounds(origin, u, v, size)
+    bounds = sim_kernels.rect_bounds(origin, u, v, size)
     g = np.linspace(0, 1, 201)
     ga, gb = np.meshgrid(g, g)
     for r in range(n):
         pts = origin[r] + (ga.ravel()[:, None] * size[r, 0]) * u[r] + (gb.ravel()[:, None] * size[r, 1]) * v[r]
-        pts = pts[pts[:, 2] >= render_mod.NEAR]
+        pts = pts[pts[:, 2] >= sim_kernels.NEAR]
         if not len(pts):
             assert bounds[r, 0] > bounds[r, 1]
             continue

@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-import numba
 import numpy as np
 import torch
 
+from ..kernels.events import refractory
 from .container import EventArray
 
 
@@ -79,18 +79,6 @@ def remove_hot_pixels(
     return _keep(events, ~mask.reshape(-1)[_pixel_index(events)])
 
 
-@numba.njit(nogil=True, cache=True)
-def _refractory(pixel, t, period, n_pixels, keep):
-    last = np.full(n_pixels, np.iinfo(np.int64).min, np.int64)
-    for i in range(len(t)):
-        j = pixel[i]
-        # Compared as "last <= t - period" so that the initial minimum cannot overflow.
-        ok = last[j] <= t[i] - period
-        keep[i] = ok
-        if ok:
-            last[j] = t[i]
-
-
 def refractory_filter(events: EventArray, period_us: int) -> tuple[EventArray, int]:
     """Drop events that follow the last kept event of the same pixel by less than ``period_us`` (either polarity).
 
@@ -100,5 +88,5 @@ def refractory_filter(events: EventArray, period_us: int) -> tuple[EventArray, i
     if period_us < 0:
         raise ValueError(f"refractory period must be >= 0 µs, got {period_us}")
     keep = np.empty(len(events), np.bool_)
-    _refractory(_pixel_index(events), events.t, np.int64(period_us), events.height * events.width, keep)
+    refractory(_pixel_index(events), events.t, np.int64(period_us), events.height * events.width, keep)
     return _keep(events, keep)

@@ -13,11 +13,11 @@ from pathlib import Path
 
 import cv2
 import h5py
-import numba
 import numpy as np
 import torch
 
 from ..errors import ConfigError, InputError
+from ..kernels.undistort import compact, remap
 from .calibration import Calibration
 from .container import EventArray
 from .voxel import voxel_grid, voxel_grid_events
@@ -93,51 +93,6 @@ def read_rectify_map(path: str | Path) -> np.ndarray:
     if data.ndim != 3 or data.shape[2] != 2 or not np.issubdtype(data.dtype, np.floating):
         raise InputError(path, f"rectify_map must be (H, W, 2) floats, got {data.shape} {data.dtype}")
     return np.ascontiguousarray(data, dtype=np.float32)
-
-
-@numba.njit(nogil=True, cache=True)
-def _remap(x, y, flat_map, width, height, out_width, out_height, drop_outside, out_x, out_y, keep):
-    """Gather ``map[y, x]`` per event into ``out_x, out_y`` (kept events only); return how many were kept.
-
-    Dropped: events off the raw sensor, with a non-finite map entry, or (``drop_outside``) rectified
-    outside the output image.
-    """
-    x_hi = np.float32(out_width - 1)
-    y_hi = np.float32(out_height - 1)
-    k = 0
-    for i in range(len(x)):
-        xi = np.int64(x[i])
-        yi = np.int64(y[i])
-        ok = xi < width and yi < height
-        if ok:
-            j = 2 * (yi * width + xi)
-            xr = flat_map[j]
-            yr = flat_map[j + 1]
-            if drop_outside:
-                # Written so that NaN compares as outside.
-                ok = xr >= 0 and xr <= x_hi and yr >= 0 and yr <= y_hi
-            else:
-                ok = np.isfinite(xr) and np.isfinite(yr)
-            if ok:
-                out_x[k] = xr
-                out_y[k] = yr
-                k += 1
-        keep[i] = ok
-    return k
-
-
-@numba.njit(nogil=True, cache=True)
-def _compact(t, p, keep, k):
-    """``t[keep], p[keep]`` in one pass (``k`` = number kept)."""
-    t_out = np.empty(k, t.dtype)
-    p_out = np.empty(k, p.dtype)
-    j = 0
-    for i in range(len(t)):
-        if keep[i]:
-            t_out[j] = t[i]
-            p_out[j] = p[i]
-            j += 1
-    return t_out, p_out
 
 
 class Undistorter:
@@ -219,14 +174,14 @@ class Undistorter:
         out_x = np.empty(n, np.float32)
         out_y = np.empty(n, np.float32)
         keep = np.empty(n, np.bool_)
-        kept = _remap(
+        kept = remap(
             events.x, events.y, self.rectify_map.reshape(-1), self.calib.width, self.calib.height,
             self.pinhole.width, self.pinhole.height, drop_outside, out_x, out_y, keep,
         )
         t, p = events.t, events.p
         if kept < n:
             out_x, out_y = out_x[:kept].copy(), out_y[:kept].copy()
-            t, p = _compact(t, p, keep, kept)
+            t, p = compact(t, p, keep, kept)
         return EventArray(out_x, out_y, t, p, self.pinhole.height, self.pinhole.width), n - kept
 
 

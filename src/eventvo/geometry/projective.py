@@ -27,7 +27,7 @@ import torch
 from torch import Tensor
 
 from ..kernels import index_array, numba_applies
-from . import kernels
+from ..kernels.geometry import flow_magnitude
 from .lie import quat_to_matrix, se3_act4, se3_compose, se3_inverse
 
 MIN_DEPTH = 0.2
@@ -204,7 +204,7 @@ def transform(
 def _kernel_inputs(poses: Tensor, patches: Tensor, intrinsics: Tensor, ii: Tensor, jj: Tensor,
                    kk: Tensor) -> Iterator[tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]]]:
     """Per batch element, the (poses, patches, intrinsics) numpy arrays and the (ii, jj, kk) int64
-    arrays that :mod:`eventvo.geometry.kernels` takes."""
+    arrays that :mod:`eventvo.kernels.geometry` takes."""
     edges = tuple(index_array(t) for t in (ii, jj, kk))
     arrays = [np.ascontiguousarray(t.numpy()) for t in (poses, patches, intrinsics)]
     for x in range(poses.shape[0]):
@@ -233,7 +233,7 @@ def flow_mag(
         # the keyframe test's measure, once per frame: one kernel call for both reprojections
         out = np.empty((poses.shape[0], ii.numel()), dtype=poses.numpy().dtype)
         for x, (state, edges) in enumerate(_kernel_inputs(poses, patches, intrinsics, ii, jj, kk)):
-            kernels.flow_magnitude(*state, *edges, float(beta), PROJ_MIN_DEPTH, out[x])
+            flow_magnitude(*state, *edges, float(beta), PROJ_MIN_DEPTH, out[x])
         return torch.from_numpy(out)
     # the reprojection into the patch's own frame is the patch's own pixels
     coords0 = patches[:, kk, :2].permute(0, 1, 3, 4, 2)

@@ -1,24 +1,35 @@
-"""When the CPU's numba kernels may stand in for torch operations."""
+"""The numba CPU kernels, apart from the math they stand in for.
+
+A math module (``eventvo.events.voxel``, ``eventvo.ba``, ``eventvo.model.correlation``, ...) keeps
+the torch code, which runs on any device and is the reference; where an operation is run on the CPU
+without gradients it calls the kernel from here instead, under :func:`numba_applies`. The modules:
+
+- :mod:`~eventvo.kernels.dispatch`: :func:`numba_applies` (when a kernel may stand in) and
+  :func:`index_array` (indices as the kernels take them);
+- :mod:`~eventvo.kernels.geometry`: SE(3) and projective operations (pair motions, retraction,
+  keyframe flow), shared by BA and the tracker;
+- :mod:`~eventvo.kernels.ba`: the bundle adjustment's linearisation, pose blocks and solve;
+- :mod:`~eventvo.kernels.network`: correlation, soft aggregation, instance norm;
+- :mod:`~eventvo.kernels.voxel`, :mod:`~eventvo.kernels.undistort`: voxel grids, undistortion;
+- :mod:`~eventvo.kernels.events`: the readers' decoders, the text writer, the refractory filter;
+- :mod:`~eventvo.kernels.sim`: the simulator's threshold crossings and renderer.
+
+A base layer: the kernels import nothing of eventvo but the base (``eventvo.rigid``), so every
+layer may call them. The dispatch helpers are loaded on first use, because they need torch and the
+readers' kernels must not load it.
+"""
 
 from __future__ import annotations
 
-import numpy as np
-import torch
-from torch import Tensor
+from typing import TYPE_CHECKING
 
+from ..lazy import lazy_exports
 
-def numba_applies(*tensors: Tensor, dtypes: tuple[torch.dtype, ...] = (torch.float32,)) -> bool:
-    """True for CPU tensors of one dtype among ``dtypes`` of which none needs a gradient (the
-    kernels have no backward); anything else takes the torch path."""
-    if torch.is_grad_enabled() and any(t.requires_grad for t in tensors):
-        return False
-    kinds = {t.dtype for t in tensors}
-    return len(kinds) == 1 and kinds <= set(dtypes) and all(t.device.type == "cpu" for t in tensors)
-
-
-def index_array(index: Tensor) -> np.ndarray:
-    """An int64 numpy copy of a CPU index tensor, as the kernels take their indices."""
-    return index.numpy().astype(np.int64)
-
+_LAZY = {"index_array": ".dispatch", "numba_applies": ".dispatch"}
 
 __all__ = ["index_array", "numba_applies"]
+
+__getattr__, __dir__ = lazy_exports(__name__, _LAZY, globals())
+
+if TYPE_CHECKING:
+    from .dispatch import index_array, numba_applies

@@ -33,23 +33,20 @@ o_x, o_y, patch row, patch column, level -- the layout the official update opera
 
 from __future__ import annotations
 
-import math
 from collections.abc import Sequence
 
-import numba
 import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import Tensor
 
 from ..kernels import index_array
+from ..kernels.network import FAR_PX, correlation_backward_kernel, correlation_kernel
 
 #: Default bound on the feature windows gathered at once (bytes).
 CHUNK_BYTES = 32 * 2**20
 #: Largest spread (pixels) of an edge's window corners that still uses one shared window.
 SPREAD = 4
-#: Pixels with a coordinate at least this far from the origin (px at their level) read zeros.
-FAR_PX = 1e6
 
 
 def pyramid(fmap: Tensor, levels: Sequence[int] = (1, 4)) -> list[Tensor]:
@@ -195,7 +192,7 @@ def _level(
 
 
 class _NumbaCorrelation(torch.autograd.Function):
-    """All levels by :func:`_correlation_kernel`, backward by :func:`_correlation_backward_kernel`.
+    """All levels by :func:`correlation_kernel`, backward by :func:`correlation_backward_kernel`.
 
     Inputs: g (K, P², C) patch pixel features, index (E,) each edge's patch (into K), xy (E, P², 2)
     level-1 coordinates (no gradient), frame (E,), the radius, the pooling factor of every
@@ -210,7 +207,7 @@ class _NumbaCorrelation(torch.autograd.Function):
         out = np.empty((e, 2 * radius + 1, 2 * radius + 1, pp, len(levels)), dtype=np.float32)
         if e:
             for level, (fm, lvl) in enumerate(zip(maps, levels)):
-                _correlation_kernel(ga, ka, _numba_map(fm), xya, np.float32(lvl), fr, radius, out, level)
+                correlation_kernel(ga, ka, _numba_map(fm), xya, np.float32(lvl), fr, radius, out, level)
         ctx.save_for_backward(g, index, xy, frame, *maps)  # checked for in-place changes before backward
         ctx.radius, ctx.levels = radius, levels
         return torch.from_numpy(out)
@@ -226,7 +223,7 @@ class _NumbaCorrelation(torch.autograd.Function):
             fa = _numba_map(fm)
             grad_fm = np.zeros_like(fa)
             if len(xya):
-                _correlation_backward_kernel(ga, ka, fa, xya, np.float32(lvl), fr, ctx.radius, grad_a, level,
+                correlation_backward_kernel(ga, ka, fa, xya, np.float32(lvl), fr, ctx.radius, grad_a, level,
                                              grad_g, grad_fm)
             grad_maps.append(torch.from_numpy(grad_fm) if ctx.needs_input_grad[6 + level] else None)
         return (torch.from_numpy(grad_g) if ctx.needs_input_grad[0] else None, None, None, None, None, None,
@@ -242,100 +239,6 @@ def _numba_arrays(g: Tensor, index: Tensor, xy: Tensor, frame: Tensor) -> tuple[
 def _numba_map(fmap: Tensor) -> np.ndarray:
     """The kernels' contiguous numpy view (a copy where needed) of one level's (F, h, w, C) map."""
     return np.ascontiguousarray(fmap.detach().numpy())
-
-
-@numba.njit(inline="always", cache=True)
-def _window(x, y, radius):  # pragma: no cover - compiled
-    """Bilinear fractions fx, fy and the top-left pixel cx, cy of the (2r+2)² window at (x, y)."""
-    x0 = math.floor(x)
-    y0 = math.floor(y)
-    return np.float32(x - x0), np.float32(y - y0), int(x0) - radius, int(y0) - radius
-
-
-# Serial: numba's parallel threads spin after each call and took the cores from torch's own ops
-# (the whole tracker ran 4x slower). Fast-math without "no NaNs", which would fold the NaN test
-# below away; "reassoc" lets the channel sums vectorise.
-@numba.njit(fastmath={"nsz", "arcp", "contract", "afn", "reassoc"}, cache=True, nogil=True)
-def _correlation_kernel(g, index, fmap, xy, pool, frame, radius, out, level):  # pragma: no cover - compiled
-    """out[e, o_x, o_y, p, level]: bilinear correlation of pixel p of edge e at offset (o_x, o_y) - r.
-
-    g (K, P², C) patch features, index (E,) int64 each edge's patch, fmap (F, h, w, C) pooled
-    ``pool`` x ``pool``, xy (E, P², 2) level-1 coordinates (divided by ``pool`` here), float32;
-    frame (E,) int64; pixels outside the map count as zero, as in :func:`_interpolate`.
-    """
-    e_count, pp, c = xy.shape[0], g.shape[1], g.shape[2]
-    h, w = fmap.shape[1], fmap.shape[2]
-    d = 2 * radius + 2
-    dots = np.empty((d, d), dtype=np.float32)
-    for e in range(e_count):
-        f = frame[e]
-        q = index[e]
-        for p in range(pp):
-            x = xy[e, p, 0] / pool
-            y = xy[e, p, 1] / pool
-            if math.isnan(x) or math.isnan(y):  # propagated, as the torch path does
-                out[e, :, :, p, level] = np.nan
-                continue
-            if not (abs(x) < FAR_PX and abs(y) < FAR_PX):  # far outside (and no integer overflow)
-                out[e, :, :, p, level] = 0.0
-                continue
-            fx, fy, cx, cy = _window(x, y, radius)
-            for a in range(d):
-                yy = cy + a
-                for b in range(d):
-                    xx = cx + b
-                    acc = np.float32(0.0)
-                    if 0 <= yy < h and 0 <= xx < w:
-                        for k in range(c):
-                            acc += g[q, p, k] * fmap[f, yy, xx, k]
-                    dots[a, b] = acc
-            for ox in range(d - 1):
-                for oy in range(d - 1):
-                    top = (1 - fx) * dots[oy, ox] + fx * dots[oy, ox + 1]
-                    bottom = (1 - fx) * dots[oy + 1, ox] + fx * dots[oy + 1, ox + 1]
-                    out[e, ox, oy, p, level] = (1 - fy) * top + fy * bottom
-
-
-@numba.njit(fastmath={"nsz", "arcp", "contract", "afn", "reassoc"}, cache=True, nogil=True)
-def _correlation_backward_kernel(g, index, fmap, xy, pool, frame, radius, grad, level, grad_g,
-                                 grad_fmap):  # pragma: no cover - compiled
-    """Adds to grad_g (K, P², C) and grad_fmap (F, h, w, C) the gradients of :func:`_correlation_kernel`
-    at ``level`` for the output gradient grad (E, 2r+1, 2r+1, P², L). Pixels with NaN or far-away
-    coordinates, whose outputs do not depend on the features, get none.
-    """
-    e_count, pp, c = xy.shape[0], g.shape[1], g.shape[2]
-    h, w = fmap.shape[1], fmap.shape[2]
-    d = 2 * radius + 2
-    gd = np.empty((d, d), dtype=np.float32)
-    for e in range(e_count):
-        f = frame[e]
-        q = index[e]
-        for p in range(pp):
-            x = xy[e, p, 0] / pool
-            y = xy[e, p, 1] / pool
-            if math.isnan(x) or math.isnan(y) or not (abs(x) < FAR_PX and abs(y) < FAR_PX):
-                continue
-            fx, fy, cx, cy = _window(x, y, radius)
-            gd[:, :] = 0.0
-            for ox in range(d - 1):
-                for oy in range(d - 1):
-                    v = grad[e, ox, oy, p, level]
-                    gd[oy, ox] += (1 - fy) * (1 - fx) * v
-                    gd[oy, ox + 1] += (1 - fy) * fx * v
-                    gd[oy + 1, ox] += fy * (1 - fx) * v
-                    gd[oy + 1, ox + 1] += fy * fx * v
-            for a in range(d):
-                yy = cy + a
-                if not 0 <= yy < h:
-                    continue
-                for b in range(d):
-                    xx = cx + b
-                    if not 0 <= xx < w:
-                        continue
-                    s = gd[a, b]
-                    for k in range(c):
-                        grad_g[q, p, k] += s * fmap[f, yy, xx, k]
-                        grad_fmap[f, yy, xx, k] += s * g[q, p, k]
 
 
 def _interpolate(dots: Tensor, corner: Tensor, frac: Tensor, h: int, w: int) -> Tensor:

@@ -7,13 +7,12 @@ stage halves the resolution again) and a 1x1 output convolution.
 
 from __future__ import annotations
 
-import numba
-import numpy as np
 import torch
 import torch.nn.functional as F
 from torch import Tensor, nn
 
 from ..kernels import numba_applies
+from ..kernels.network import instance_norm_nhwc
 
 #: Epsilon of the instance norms (``nn.InstanceNorm2d``'s default, as in the official network).
 NORM_EPS = 1e-5
@@ -32,53 +31,9 @@ class InstanceNorm(nn.Module):
     def forward(self, x: Tensor) -> Tensor:
         if numba_applies(x) and x.ndim == 4 and x.is_contiguous(memory_format=torch.channels_last):
             out = torch.empty_like(x)  # channels-last too
-            _instance_norm_nhwc(x.permute(0, 2, 3, 1).numpy(), NORM_EPS, out.permute(0, 2, 3, 1).numpy())
+            instance_norm_nhwc(x.permute(0, 2, 3, 1).numpy(), NORM_EPS, out.permute(0, 2, 3, 1).numpy())
             return out
         return F.instance_norm(x, eps=NORM_EPS)
-
-
-# Each image row of a channels-last map is one contiguous run of w * c values, so the sums run over
-# rows into a (w * c) accumulator (vectorised whatever c is) and are folded into channels once.
-@numba.njit(nogil=True, cache=True, fastmath={"nsz", "arcp", "contract", "reassoc"})
-def _instance_norm_nhwc(x, eps, out):  # pragma: no cover - compiled
-    """out[b, :, :, k] = (x - mean) / sqrt(var + eps) per image b and channel k, biased variance
-    (two passes: mean, then squared deviations); x, out (B, H, W, C) float32 contiguous."""
-    b, h, w, c = x.shape
-    wc = w * c
-    n = h * w
-    acc = np.empty(wc, np.float32)
-    mean_t = np.empty(wc, np.float32)
-    inv_t = np.empty(wc, np.float32)
-    total = np.empty(c, np.float64)
-    for i in range(b):
-        rows = x[i].reshape(h, wc)
-        acc[:] = 0.0
-        for y in range(h):
-            r = rows[y]
-            for j in range(wc):
-                acc[j] += r[j]
-        total[:] = 0.0
-        for j in range(wc):
-            total[j % c] += acc[j]
-        for j in range(wc):
-            mean_t[j] = total[j % c] / n
-        acc[:] = 0.0
-        for y in range(h):
-            r = rows[y]
-            for j in range(wc):
-                d = r[j] - mean_t[j]
-                acc[j] += d * d
-        total[:] = 0.0
-        for j in range(wc):
-            total[j % c] += acc[j]
-        for j in range(wc):
-            inv_t[j] = 1.0 / np.sqrt(total[j % c] / n + eps)
-        orows = out[i].reshape(h, wc)
-        for y in range(h):
-            r = rows[y]
-            o = orows[y]
-            for j in range(wc):
-                o[j] = (r[j] - mean_t[j]) * inv_t[j]
 
 
 def _norm(kind: str) -> nn.Module:

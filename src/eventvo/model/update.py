@@ -10,14 +10,13 @@ Layer names and shapes are those of the official checkpoint (``update.*``).
 
 from __future__ import annotations
 
-import math
 
-import numba
 import numpy as np
 import torch
 from torch import Tensor, nn
 
 from ..kernels import index_array, numba_applies
+from ..kernels.network import softmax_sum_kernel
 
 #: LayerNorm epsilon of every norm in the operator (the official value).
 NORM_EPS = 1e-3
@@ -99,44 +98,15 @@ def scatter_softmax_sum(weights_logits: Tensor, values: Tensor, group: Tensor, g
 
 
 def _numba_softmax_sum(logits: Tensor, values: Tensor, group: Tensor, groups: int) -> Tensor:
-    """:func:`scatter_softmax_sum` by :func:`_softmax_sum_kernel` (same shapes and values up to
+    """:func:`scatter_softmax_sum` by :func:`softmax_sum_kernel` (same shapes and values up to
     rounding; NaN and infinite logits give NaN for their group and channel, as there)."""
     lg = np.ascontiguousarray(logits.detach().numpy())
     vl = np.ascontiguousarray(values.detach().numpy())
     gr = index_array(group)
     out = np.empty((lg.shape[0], groups, lg.shape[2]), dtype=np.float32)
     for i in range(lg.shape[0]):
-        _softmax_sum_kernel(lg[i], vl[i], gr, out[i])
+        softmax_sum_kernel(lg[i], vl[i], gr, out[i])
     return torch.from_numpy(out)
-
-
-# The torch ops take one pass each over (E, D) (max, gather, subtract, exp, two scatter-adds,
-# a product); at 23k edges x 384 channels the two aggregations took a seventh of an update on a CPU.
-@numba.njit(fastmath={"nsz", "arcp", "contract", "afn", "reassoc"}, cache=True, nogil=True)
-def _softmax_sum_kernel(logits, values, group, out):  # pragma: no cover - compiled
-    """out[g, d] = sum over edges e of group g of values[e, d] * softmax_g(logits[:, d])[e].
-
-    logits, values (E, D) float32, group (E,) int64 in [0, G), out (G, D) float32.
-    """
-    e_count, d_count = logits.shape
-    peak = np.full(out.shape, -np.inf, dtype=np.float32)
-    for e in range(e_count):
-        g = group[e]
-        for d in range(d_count):
-            x = logits[e, d]
-            if x > peak[g, d] or math.isnan(x):
-                peak[g, d] = x
-    den = np.zeros(out.shape, dtype=np.float32)
-    num = np.zeros(out.shape, dtype=np.float32)
-    for e in range(e_count):
-        g = group[e]
-        for d in range(d_count):
-            w = math.exp(logits[e, d] - peak[g, d])
-            den[g, d] += w
-            num[g, d] += w * values[e, d]
-    for g in range(out.shape[0]):
-        for d in range(d_count):
-            out[g, d] = num[g, d] / den[g, d]
 
 
 class SoftAgg(nn.Module):

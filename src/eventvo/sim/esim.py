@@ -21,10 +21,10 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-import numba
 import numpy as np
 
 from ..events.container import EventArray
+from ..kernels.sim import crossing_events, max_change
 
 Range = float | tuple[float, float]
 
@@ -130,102 +130,6 @@ class StepConfig:
             raise ValueError(f"max_change must lie in (0, 1], got {self.max_change}")
         if not 1 <= self.dt_min_us <= self.dt_max_us:
             raise ValueError(f"need 1 <= dt_min_us <= dt_max_us, got {self.dt_min_us}, {self.dt_max_us}")
-
-
-@numba.njit(cache=True, inline="always")
-def _emit(i, polarity, level, d0, d1, t0, dt, last_t, refractory_us, pix, ts, pol, n):  # pragma: no cover
-    """Write the event of pixel ``i`` crossing ``level`` unless refractory; return the new count."""
-    frac = (level - d0) / (d1 - d0)
-    # Rounding can put a level a hair before d0 after a leak step; the event then belongs at t0.
-    if frac < 0.0:
-        frac = 0.0
-    t = t0 + np.int64(np.floor(frac * dt + 0.5))
-    if t - last_t[i] < refractory_us:
-        return n
-    pix[n] = i
-    ts[n] = t
-    pol[n] = polarity
-    last_t[i] = t
-    return n + 1
-
-
-@numba.njit(cache=True, nogil=True)
-def crossing_events(l0, l1, t0, t1, ref, drift, cp, cn, last_t, refractory_us):  # pragma: no cover - compiled
-    """Threshold crossings of every pixel between two log-intensity frames.
-
-    Log intensity is linear from ``l0`` (at ``t0``) to ``l1`` (at ``t1``); the reference drifts down
-    by ``drift`` over the step (leak), which is the same as adding a ramp of ``drift`` to the
-    signal. Each crossing of ``ref + cp`` (ON) or ``ref - cn`` (OFF) moves ``ref`` by one threshold
-    and emits an event at the interpolated time, rounded to the µs, unless the pixel's previous
-    event is less than ``refractory_us`` older.
-
-    Args:
-        l0, l1: (P,) float log intensities.
-        t0, t1: step bounds, µs (int).
-        ref: (P,) float64 reference levels, updated in place (in the frame of ``l1`` on return).
-        drift: (P,) float64 reference drift over the step (>= 0).
-        cp, cn: (P,) float64 per-pixel ON / OFF thresholds (> 0).
-        last_t: (P,) int64 time of each pixel's last emitted event, updated in place.
-        refractory_us: int.
-
-    Returns:
-        pixel (N,) int64, t (N,) int64 µs, p (N,) int8, sorted by time (stable: pixel order within a µs).
-    """
-    n_pix = l0.shape[0]
-    dt = float(t1 - t0)
-    # Pass 1 counts the crossings (an upper bound of the events, refractory aside) with exactly
-    # the arithmetic of pass 2, so that the output can be allocated once.
-    count = 0
-    for i in range(n_pix):
-        d0 = np.float64(l0[i])
-        d1 = np.float64(l1[i]) + drift[i]
-        r = ref[i]
-        if d1 > d0:
-            while r + cp[i] <= d1:
-                r += cp[i]
-                count += 1
-        elif d1 < d0:
-            while r - cn[i] >= d1:
-                r -= cn[i]
-                count += 1
-    pix = np.empty(count, np.int64)
-    ts = np.empty(count, np.int64)
-    pol = np.empty(count, np.int8)
-    n = 0
-    for i in range(n_pix):
-        d0 = np.float64(l0[i])
-        d1 = np.float64(l1[i]) + drift[i]
-        r = ref[i]
-        if d1 > d0:
-            while r + cp[i] <= d1:
-                r += cp[i]
-                n = _emit(i, 1, r, d0, d1, t0, dt, last_t, refractory_us, pix, ts, pol, n)
-        elif d1 < d0:
-            while r - cn[i] >= d1:
-                r -= cn[i]
-                n = _emit(i, -1, r, d0, d1, t0, dt, last_t, refractory_us, pix, ts, pol, n)
-        ref[i] = r - drift[i]
-    order = np.argsort(ts[:n], kind="mergesort")
-    return pix[:n][order], ts[:n][order], pol[:n][order]
-
-
-@numba.njit(cache=True, nogil=True)
-def max_change(l0, l1, cp, cn, s0, s1):  # pragma: no cover - compiled
-    """Largest per-pixel change from ``l0`` to ``l1`` in units of that pixel's threshold.
-
-    With surface ids ``s0``, ``s1`` (P,) (empty arrays for none), pixels whose surface changed or
-    that straddle an edge (id -2) are left out: their intensity jumps whatever the step.
-    """
-    worst = 0.0
-    check = s0.shape[0] > 0
-    for i in range(l0.shape[0]):
-        if check and (s0[i] != s1[i] or s0[i] == -2):
-            continue
-        d = np.float64(l1[i]) - np.float64(l0[i])
-        c = d / cp[i] if d > 0 else -d / cn[i]
-        if c > worst:
-            worst = c
-    return worst
 
 
 class EventSimulator:

@@ -16,10 +16,10 @@ import re
 from pathlib import Path
 
 import evt3
-import numba
 import numpy as np
 
 from ...errors import InputError
+from ...kernels.events import evt2_count, evt2_decode
 from ..recording import Recording
 from ._common import error_text, fixed_records, make_events, unwrap_u32
 
@@ -69,50 +69,15 @@ def _evt_version(fields: dict[str, str]) -> str | None:
     return {"EVT2": "2.0", "EVT21": "2.1", "EVT3": "3.0"}.get(fmt)
 
 
-@numba.njit(cache=True, nogil=True)
-def _evt2_count(words):
-    n = 0
-    for w in words:
-        if (w >> 28) <= 1:
-            n += 1
-    return n
-
-
-@numba.njit(cache=True, nogil=True)
-def _evt2_decode(words, x, y, t, p):
-    """Decode EVT 2.0 words; returns the number of unknown word types seen."""
-    high = np.int64(0)
-    last = np.int64(-1)
-    wraps = np.int64(0)
-    k = 0
-    unknown = 0
-    for w in words:
-        typ = w >> 28
-        if typ <= 1:
-            x[k] = (w >> 11) & 0x7FF
-            y[k] = w & 0x7FF
-            t[k] = (((wraps << 28) + high) << 6) | ((w >> 22) & 0x3F)
-            p[k] = typ
-            k += 1
-        elif typ == 8:
-            high = np.int64(w & 0x0FFFFFFF)
-            if high < last:
-                wraps += 1  # the 34-bit µs counter rolled over (every ~4.8 h)
-            last = high
-        elif typ != 10 and typ != 14 and typ != 15:
-            unknown += 1
-    return unknown
-
-
 def _read_evt2(path: Path, offset: int):
     size = path.stat().st_size - offset
     if size % 4:
         raise InputError(path, f"EVT 2.0 data is {size} bytes, not a whole number of 32-bit words: truncated file")
     words = np.memmap(path, np.dtype("<u4"), "r", offset=offset) if size else np.zeros(0, np.uint32)
-    n = _evt2_count(words)
+    n = evt2_count(words)
     x, y = np.empty(n, np.uint16), np.empty(n, np.uint16)
     t, p = np.empty(n, np.int64), np.empty(n, np.uint8)
-    unknown = _evt2_decode(words, x, y, t, p)
+    unknown = evt2_decode(words, x, y, t, p)
     if unknown > len(words) // 100:
         raise InputError(path, f"{unknown} of {len(words)} words have reserved EVT 2.0 types: corrupt or not EVT 2.0")
     return x, y, t, p

@@ -10,11 +10,11 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-import numba
 import numpy as np
 
 from ...errors import ConfigError, InputError
 from ...fileio import atomic_path
+from ...kernels.events import ERR_COLUMNS, ERR_INTEGER, ERR_NUMBER, FULL, format_text_block, parse_text_block
 from ...trajectory import read_tum, write_tum
 from ..calibration import read_ecd_calib
 from ..container import EventArray
@@ -34,147 +34,7 @@ _HEADER_NAMES = {
     "p": "p", "pol": "p", "polarity": "p", "on": "p",
 }  # fmt: skip
 
-_ERR_NUMBER, _ERR_COLUMNS, _ERR_INTEGER, _ERR_RANGE, _FULL = 1, 2, 3, 4, 5
-_POW10 = 10 ** np.arange(10, dtype=np.int64)
-
-#: Byte classes looked up by the parser (one table lookup beats a chain of comparisons).
-_DIGIT, _BLANK, _COMMA, _NEWLINE, _OTHER = 0, 1, 2, 3, 4
-_CLASS = np.full(256, _OTHER, np.uint8)
-_CLASS[ord("0") : ord("9") + 1] = _DIGIT
-_CLASS[[ord(" "), ord("\t"), ord("\r")]] = _BLANK
-_CLASS[ord(",")] = _COMMA
-_CLASS[ord("\n")] = _NEWLINE
 _SEPARATOR = re.compile(r"[,\s]+")
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def _parse_number(buf, i, n):
-    """Parse ``[+-]digits[.digits][e[+-]digits]`` at ``buf[i]``.
-
-    Returns (next index, sign, integer part, fraction in 1e-9 units, ok).
-    """
-    sign = 1
-    if i < n and (buf[i] == 45 or buf[i] == 43):  # - +
-        if buf[i] == 45:
-            sign = -1
-        i += 1
-    ip = 0
-    ni = 0
-    while i < n and _CLASS[buf[i]] == _DIGIT:
-        ip = ip * 10 + (buf[i] - 48)  # overflows only past 18 digits, which are rejected below
-        ni += 1
-        i += 1
-    frac = 0
-    nf = 0
-    nd = ni
-    if i < n and buf[i] == 46:  # .
-        i += 1
-        while i < n and _CLASS[buf[i]] == _DIGIT:
-            if nf < 9:
-                frac = frac * 10 + (buf[i] - 48)
-                nf += 1
-            nd += 1
-            i += 1
-        frac *= _POW10[9 - nf]
-    if nd == 0 or ni > 18:
-        return i, sign, ip, frac, False
-    if i < n and (buf[i] == 101 or buf[i] == 69):  # e E
-        i += 1
-        esign = 1
-        if i < n and (buf[i] == 45 or buf[i] == 43):
-            if buf[i] == 45:
-                esign = -1
-            i += 1
-        ne = 0
-        e = 0
-        while i < n and _CLASS[buf[i]] == _DIGIT:
-            e = e * 10 + (buf[i] - 48)
-            ne += 1
-            i += 1
-        if ne == 0 or e > 18:
-            return i, sign, ip, frac, False
-        v = (ip + frac * 1e-9) * 10.0 ** (esign * e)
-        ip = int(np.floor(v))
-        frac = int(np.rint((v - ip) * 1e9))
-        if frac >= 1_000_000_000:
-            ip += 1
-            frac -= 1_000_000_000
-    return i, sign, ip, frac, True
-
-
-@numba.njit(cache=True, nogil=True, inline="always")
-def _to_us(sign, ip, frac, mode):
-    """Time value in unit ``mode`` (0 s, 1 ms, 2 µs, 3 ns) → µs, rounded to the nearest µs."""
-    if mode == 0:
-        v = ip * 1_000_000 + (frac + 500) // 1000
-    elif mode == 1:
-        v = ip * 1000 + (frac + 500_000) // 1_000_000
-    elif mode == 2:
-        v = ip + (frac + 500_000_000) // 1_000_000_000
-    else:
-        v = (ip + 500) // 1000
-    return sign * v
-
-
-@numba.njit(cache=True, nogil=True)
-def _parse_block(buf, n, roles, mode, x, y, t, p, row):
-    """Parse event lines of ``buf[:n]`` into ``x, y, t, p`` from index ``row`` on.
-
-    ``roles[j]`` says what column j is: 0 t, 1 x, 2 y, 3 p, -1 ignored. Blank lines and lines
-    starting with ``#`` are skipped; fields are separated by spaces, tabs or commas.
-
-    Returns (rows written up to, error code, byte offset of the bad line, fields on that line);
-    code ``_FULL`` means the columns are full and parsing stopped before the line at that offset.
-    """
-    ncols = len(roles)
-    cap = len(t)
-    i = 0
-    while i < n:
-        k = _CLASS[buf[i]]
-        if k == _BLANK or k == _NEWLINE:
-            i += 1
-            continue
-        if buf[i] == 35:  # '#' comment line
-            while i < n and buf[i] != 10:
-                i += 1
-            continue
-        if row == cap:
-            return row, _FULL, i, 0
-        line = i
-        field = 0
-        while True:
-            i, sign, ip, frac, ok = _parse_number(buf, i, n)
-            if not ok or (i < n and (_CLASS[buf[i]] == _DIGIT or _CLASS[buf[i]] == _OTHER)):
-                return row, _ERR_NUMBER, line, field
-            role = roles[field] if field < ncols else -1
-            if role == 0:
-                t[row] = _to_us(sign, ip, frac, mode)
-            elif role == 1 or role == 2:
-                if frac != 0:
-                    return row, _ERR_INTEGER, line, field
-                if sign < 0 or ip > 65535:
-                    return row, _ERR_RANGE, line, field
-                if role == 1:
-                    x[row] = ip
-                else:
-                    y[row] = ip
-            elif role == 3:
-                if frac != 0:
-                    return row, _ERR_INTEGER, line, field
-                p[row] = 1 if sign * ip > 0 else -1
-            field += 1
-            while i < n and _CLASS[buf[i]] == _BLANK:
-                i += 1
-            if i < n and buf[i] == 44:  # one comma, with blanks around it
-                i += 1
-                while i < n and _CLASS[buf[i]] == _BLANK:
-                    i += 1
-            if i >= n or buf[i] == 10:
-                break
-        if field != ncols:
-            return row, _ERR_COLUMNS, line, field
-        row += 1
-    return row, 0, 0, 0
 
 
 def column_roles(columns: str) -> np.ndarray:
@@ -320,8 +180,8 @@ def parse_events_text(
                 raise InputError(path, f"line longer than {_BLOCK} bytes: not an event list")
             pos = 0
             while pos < end:
-                row, err, bad, nfield = _parse_block(block[pos:end], end - pos, roles, mode, *cols, row)
-                if err == _FULL:
+                row, err, bad, nfield = parse_text_block(block[pos:end], end - pos, roles, mode, *cols, row)
+                if err == FULL:
                     cols = _grow(cols)
                     pos += bad
                     continue
@@ -345,11 +205,11 @@ def _raise_parse_error(path: Path, offset: int, err: int, nfield: int, ncols: in
     with open(path, "rb") as f:
         f.seek(offset)
         text = f.readline(200).decode("utf-8", errors="replace").strip()
-    if err == _ERR_COLUMNS:
+    if err == ERR_COLUMNS:
         problem = f"expected {ncols} columns ({columns}), got {nfield}"
-    elif err == _ERR_NUMBER:
+    elif err == ERR_NUMBER:
         problem = f"column {nfield + 1} is not a number"
-    elif err == _ERR_INTEGER:
+    elif err == ERR_INTEGER:
         problem = f"column {nfield + 1} ({columns[nfield]}) must be an integer"
     else:
         problem = f"column {nfield + 1} ({columns[nfield]}) is outside 0..65535"
@@ -455,54 +315,6 @@ def _decoded(reader, path: Path, *args):
         raise InputError(path, "not a text file (cannot decode it as UTF-8)") from None
 
 
-@numba.njit(cache=True, nogil=True)
-def _put_uint(out, j, v):
-    """Write the decimal digits of ``v >= 0`` at ``out[j]``; returns the next index."""
-    if v == 0:
-        out[j] = 48
-        return j + 1
-    k = 0
-    tmp = v
-    while tmp > 0:
-        tmp //= 10
-        k += 1
-    for m in range(k - 1, -1, -1):
-        out[j + m] = 48 + v % 10
-        v //= 10
-    return j + k
-
-
-@numba.njit(cache=True, nogil=True)
-def _format_block(x, y, t, p, seconds, out):
-    """Format events as ``t x y p`` lines (p as 0/1) into ``out``; returns the bytes used."""
-    j = 0
-    for i in range(len(t)):
-        v = t[i]
-        if v < 0:
-            out[j] = 45
-            j += 1
-            v = -v
-        if seconds:
-            j = _put_uint(out, j, v // 1_000_000)
-            out[j] = 46
-            frac = v % 1_000_000
-            for m in range(6, 0, -1):
-                out[j + m] = 48 + frac % 10
-                frac //= 10
-            j += 7
-        else:
-            j = _put_uint(out, j, v)
-        out[j] = 32
-        j = _put_uint(out, j + 1, np.int64(x[i]))
-        out[j] = 32
-        j = _put_uint(out, j + 1, np.int64(y[i]))
-        out[j] = 32
-        out[j + 1] = 49 if p[i] > 0 else 48
-        out[j + 2] = 10
-        j += 3
-    return j
-
-
 #: Events formatted per writer block (at most 48 bytes each).
 _WRITE_BLOCK = 1 << 20
 
@@ -521,7 +333,7 @@ def write_txt(path: str | Path, events: EventArray, time_unit: str = "s") -> Non
     with atomic_path(path) as tmp, open(tmp, "wb") as f:
         for s in range(0, len(events), _WRITE_BLOCK):
             e = events.slice_index(s, s + _WRITE_BLOCK)
-            n = _format_block(e.x, e.y, e.t, e.p, time_unit == "s", buf)
+            n = format_text_block(e.x, e.y, e.t, e.p, time_unit == "s", buf)
             f.write(memoryview(buf)[:n])
 
 

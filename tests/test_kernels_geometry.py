@@ -6,7 +6,7 @@ import pytest
 import torch
 
 from eventvo.geometry import flow_mag, se3_exp, se3_retr
-from eventvo.geometry.kernels import se3_retract
+from eventvo.kernels.geometry import se3_retract
 from eventvo.geometry.lie import small_angle_sq
 
 
