@@ -28,7 +28,7 @@ EXIT_INTERNAL_ERROR = 1
 
 #: Modules whose numba kernels every tracking run compiles on first use (``cache=True`` keeps them).
 _KERNEL_MODULES = (
-    "eventvo.ba", "eventvo.kernels.geometry", "eventvo.kernels.voxel", "eventvo.kernels.network",
+    "eventvo.kernels.ba", "eventvo.kernels.geometry", "eventvo.kernels.voxel", "eventvo.kernels.network",
 )  # fmt: skip
 
 
