@@ -27,7 +27,7 @@ import torch
 from torch import Tensor
 
 from ..kernels import index_array, numba_applies
-from . import kernels
+from ..kernels.geometry import flow_magnitude
 from .lie import quat_to_matrix, se3_act4, se3_compose, se3_inverse
 
 MIN_DEPTH = 0.2
@@ -178,8 +178,6 @@ def transform(
         left retraction of pose ii (B, E, 2, 6) and pose jj (B, E, 2, 6), and w.r.t. the patch's
         inverse depth (B, E, 2, 1). The Jacobians are zero where the centre is not valid.
     """
-    if not jacobian and numba_applies(poses, patches, intrinsics, dtypes=(torch.float32, torch.float64)):
-        return _transform_numba(poses, patches, intrinsics, ii, jj, kk, translation_only)
     # Component-wise arithmetic on (B, E[, P, P]) tensors: on CPU, batched 3 x 3 products and
     # stacking along a last dimension of size 3 or 4 cost several times more than the maths.
     gij, rot = _edge_motions(poses, ii, jj)
@@ -203,23 +201,10 @@ def transform(
     return coords, valid, _centre_jacobians(centre, r, t, intr_j)
 
 
-def _transform_numba(poses: Tensor, patches: Tensor, intrinsics: Tensor, ii: Tensor, jj: Tensor, kk: Tensor,
-                     translation_only: bool) -> tuple[Tensor, Tensor]:
-    """:func:`transform` without Jacobians by :func:`eventvo.geometry.kernels.reproject` (CPU, no
-    gradient): the tracker reprojects its whole graph, and measures the keyframe flow, with one
-    kernel call instead of some sixty small torch ops."""
-    b, e, p = poses.shape[0], ii.numel(), patches.shape[-1]
-    coords = np.empty((b, e, p, p, 2), dtype=poses.numpy().dtype)
-    valid = np.empty((b, e, p, p), dtype=np.bool_)
-    for x, (state, edges) in enumerate(_kernel_inputs(poses, patches, intrinsics, ii, jj, kk)):
-        kernels.reproject(*state, *edges, translation_only, MIN_DEPTH, PROJ_MIN_DEPTH, coords[x], valid[x])
-    return torch.from_numpy(coords), torch.from_numpy(valid)
-
-
 def _kernel_inputs(poses: Tensor, patches: Tensor, intrinsics: Tensor, ii: Tensor, jj: Tensor,
                    kk: Tensor) -> Iterator[tuple[tuple[np.ndarray, ...], tuple[np.ndarray, ...]]]:
     """Per batch element, the (poses, patches, intrinsics) numpy arrays and the (ii, jj, kk) int64
-    arrays that :mod:`eventvo.geometry.kernels` takes."""
+    arrays that :mod:`eventvo.kernels.geometry` takes."""
     edges = tuple(index_array(t) for t in (ii, jj, kk))
     arrays = [np.ascontiguousarray(t.numpy()) for t in (poses, patches, intrinsics)]
     for x in range(poses.shape[0]):
@@ -248,7 +233,7 @@ def flow_mag(
         # the keyframe test's measure, once per frame: one kernel call for both reprojections
         out = np.empty((poses.shape[0], ii.numel()), dtype=poses.numpy().dtype)
         for x, (state, edges) in enumerate(_kernel_inputs(poses, patches, intrinsics, ii, jj, kk)):
-            kernels.flow_magnitude(*state, *edges, float(beta), PROJ_MIN_DEPTH, out[x])
+            flow_magnitude(*state, *edges, float(beta), PROJ_MIN_DEPTH, out[x])
         return torch.from_numpy(out)
     # the reprojection into the patch's own frame is the patch's own pixels
     coords0 = patches[:, kk, :2].permute(0, 1, 3, 4, 2)
