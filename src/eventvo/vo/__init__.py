@@ -15,6 +15,7 @@ from .config import MOTION_MODELS, PRESETS, REMOVED_POSES, VOConfig, load_vo_con
 from .export import BUNDLED_WEIGHTS, default_config_name, load_model, plot_trajectory, write_ply
 from .graph import PatchGraph
 from .history import PoseHistory
+from .klt import KLTConfig, KLTSource, default_source
 from .motion import predict_pose, relative_pose
 from .sources import Edges, NetworkSource, OracleSource, UpdateSource
 from .tracker import STATUSES, PoseEstimate, Report, Tracker, TrackerStats, rectified_camera, undistorter_for
@@ -22,6 +23,8 @@ from .tracker import STATUSES, PoseEstimate, Report, Tracker, TrackerStats, rect
 __all__ = [
     "BUNDLED_WEIGHTS",
     "Edges",
+    "KLTConfig",
+    "KLTSource",
     "MOTION_MODELS",
     "NetworkSource",
     "OracleSource",
@@ -39,6 +42,7 @@ __all__ = [
     "VOConfig",
     "camera_of",
     "default_config_name",
+    "default_source",
     "load_model",
     "load_vo_config",
     "make_windows",

@@ -179,6 +179,13 @@ PRESETS: dict[str, VOConfig] = {
         optimization_window=8,
         patch_lifetime=8,
     ),
+    "classical": dataclasses.replace(
+        _PAPER,
+        patches_per_frame=64,
+        removal_window=12,
+        optimization_window=8,
+        patch_lifetime=10,
+    ),
 }
 
 

@@ -8,7 +8,9 @@ Per voxel grid (:meth:`Tracker.track`):
    motion model and patch inverse depths that are random before initialisation and the median of
    the last frames' afterwards;
 3. before initialisation a frame is kept only if the median flow predicted for the previous
-   frame's patches exceeds ``motion_probe_px`` (the motion probe);
+   frame's patches exceeds ``motion_probe_px`` (the motion probe); when the source gives none of
+   those patches a positive weight, the frames collected so far are let go and the collection
+   starts again from the new frame;
 4. forward and backward edges within the patch lifetime are added; once ``init_frames`` frames are
    collected, ``init_updates`` updates run; afterwards one update (flow revisions + BA over the
    optimisation window) and the keyframe test per frame, then edges older than the removal window
@@ -309,10 +311,17 @@ class Tracker:
         patches = self.source.extract(voxel, t_us, graph.next_slot(), self._generator).clone()
         patches[:, 2] = self._initial_depths(patches.shape[0])
         graph.push(grid, self._predict(), patches, self.intrinsics)
-        if graph.n > 1 and not self._initialized and self._probe() < cfg.motion_probe_px:
-            graph.pop()
-            self.stats.dropped += 1
-            return "dropped"
+        if graph.n > 1 and not self._initialized:
+            flow = self._probe()
+            if flow is None:
+                # the source lost every patch of the previous frames: start the collection anew here
+                while graph.n > 1:
+                    self._finalize(0)
+                    graph.remove_frame(0)
+            elif flow < cfg.motion_probe_px:
+                graph.pop()
+                self.stats.dropped += 1
+                return "dropped"
         self.stats.frames += 1
         graph.add_edges(*graph.edges_forward(cfg.patch_lifetime))
         graph.add_edges(*graph.edges_backward(cfg.patch_lifetime))
@@ -344,16 +353,18 @@ class Tracker:
         before = g.poses[g.n - 2] if g.n > 1 else None
         return predict_pose(g.poses[g.n - 1], before, cfg.motion_model, cfg.motion_damping)
 
-    def _probe(self) -> float:
-        """Median predicted flow (px) of the previous frame's patches into the newest frame."""
+    def _probe(self) -> float | None:
+        """Median predicted flow (px) of the previous frame's patches into the newest frame, over
+        the edges the source gives a positive weight (an edge of weight 0 carries no flow); None
+        when there is none."""
         g = self.graph
         kk = torch.arange((g.n - 2) * g.M, (g.n - 1) * g.M, device=self.device)
         jj = torch.full_like(kk, g.n - 1)
         hidden = torch.zeros(kk.numel(), self.source.hidden_dim, device=self.device)
-        _, delta, _ = self.source.update(hidden, g.reproject(kk, jj), g.edges(kk, jj))
+        _, delta, weight = self.source.update(hidden, g.reproject(kk, jj), g.edges(kk, jj))
         mags = delta.norm(dim=-1)
-        mags = mags[torch.isfinite(mags)]
-        return float(torch.quantile(mags, 0.5)) if mags.numel() else 0.0
+        mags = mags[torch.isfinite(mags) & (weight.sum(dim=-1) > 0)]
+        return float(torch.quantile(mags, 0.5)) if mags.numel() else None
 
     def _update(self, grid: int, t_us: int, everything: bool = False) -> bool:
         """One update: flow revisions of every edge, then BA over the optimisation window (all

@@ -1,0 +1,69 @@
+"""The default front-end (no trained weights) on recordings with ground truth, as ``eventvo run`` tracks them.
+
+    python benchmarks/bench_frontend.py /work/data/heldout
+    python benchmarks/bench_frontend.py /work/data/heldout --config classical --window-ms 50
+
+Every ``*.h5`` file and every folder with an ``events.txt`` under the given folder(s) is tracked
+with :func:`eventvo.vo.track_file` exactly as the plain ``eventvo run FILE`` does (the
+:class:`~eventvo.vo.klt.KLTSource` front-end, the ``classical`` preset, the default windows), and
+compared with its ground truth (Sim(3) alignment). Reported per recording: ATE as % of the path,
+ATE over the identity baseline's ATE, R_rmse, the failure verdict, grids and grids/s; then the
+median ATE % of path.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from eventvo.eval import evaluate
+from eventvo.vo import default_source, load_vo_config, track_file
+
+
+def recordings(folders: list[Path]) -> list[Path]:
+    found: list[Path] = []
+    for folder in folders:
+        if folder.is_file():
+            found.append(folder)
+            continue
+        found += sorted(folder.glob("*.h5"))
+        found += sorted(p.parent for p in folder.glob("*/events.txt"))
+    return found
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("folders", type=Path, nargs="+", help="folders of recordings (or recordings)")
+    parser.add_argument("--config", default=None, help="VO preset or YAML (default: the front-end's, classical)")
+    parser.add_argument("--window-ms", type=float, default=None, help="back-to-back windows (default: eventvo run's)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--threads", type=int, default=1)
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    print("| recording | ATE [% path] | ATE / identity | R_rmse [deg] | failed | grids | grids/s |")
+    print("|---|---:|---:|---:|---|---:|---:|")
+    ates = []
+    for path in recordings(args.folders):
+        source, name = default_source()
+        config = load_vo_config(args.config or name)
+        start = time.perf_counter()
+        result = track_file(path, source, config, window_ms=args.window_ms, seed=args.seed)
+        wall = time.perf_counter() - start
+        m = evaluate(result.trajectory, result.recording.groundtruth, lost=result.stats.lost).metrics
+        ate = "--" if m.ate_path_pct is None else f"{m.ate_path_pct:.2f}"
+        ratio = "--" if not m.identity_ate_m or m.ate_rmse_m is None else f"{m.ate_rmse_m / m.identity_ate_m:.3f}"
+        rot = "--" if m.rot_rmse_deg is None else f"{m.rot_rmse_deg:.2f}"
+        if m.ate_path_pct is not None:
+            ates.append(m.ate_path_pct)
+        print(f"| {path.stem if path.is_file() else path.name} | {ate} | {ratio} | {rot} | {'yes' if m.failed else 'no'} | "
+              f"{result.stats.grids} | {result.stats.grids / wall:.1f} |", flush=True)
+    if ates:
+        print(f"\nmedian ATE {float(np.median(ates)):.2f} % of path over {len(ates)} recordings")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,309 @@
+"""A front-end without learned weights: Lucas-Kanade feature tracks chained through event images.
+
+:class:`KLTSource` is an :class:`~eventvo.vo.sources.UpdateSource` that needs no network. Every
+voxel grid becomes an *event image*: the sum over its temporal bins of the absolute voxel values
+(so that an edge looks alike whichever way it moves and whatever its polarity), Gaussian blurred
+and scaled to 8 bits. Features are corners of that image (Shi-Tomasi, spread by a minimum
+distance) and are tracked grid to grid with pyramidal Lucas-Kanade (OpenCV), starting from the
+track's last displacement, and kept only while the forward-backward check holds. Consecutive grids
+look alike, so a chain of short steps holds where one alignment across many grids would not.
+
+Every track remembers its position in each grid it lived through (a ring of ``memory`` grids).
+A new frame's patches are live tracks, the oldest first within each cell of a grid over the image
+so that they cover it; an edge (patch of frame i, target frame j) is answered with the track's
+position in j, forwards or backwards in time alike, and weight 0 where the track did not live
+in j. The source keeps its own count of the grids it was given, so grids the tracker drops (the
+motion probe) or frames it removes (keyframing) still serve as links of the chains.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import cv2
+import numpy as np
+import torch
+from torch import Tensor
+
+from ..errors import ConfigError, TrackingError
+from ..model.encoders import feature_size
+from .sources import Edges, UpdateSource
+
+#: No track (a patch that found no feature, or a track row that has been reused).
+NO_TRACK = -1
+
+
+@dataclass
+class KLTConfig:
+    """Settings of :class:`KLTSource` (pixels at full resolution).
+
+    Attributes:
+        blur_sigma: standard deviation of the Gaussian blur of the event image, px.
+        window: side of the Lucas-Kanade window, px (odd).
+        levels: pyramid levels above the full-resolution image.
+        iterations: Lucas-Kanade iterations per level.
+        max_fb_px: a step is kept when tracking it back lands within this of its start, px.
+        min_distance: minimum distance between features, px.
+        quality: Shi-Tomasi quality level (share of the strongest corner response).
+        max_features: live features at most.
+        cells: (rows, cols) grid over the image that spreads each frame's patches.
+        border: features closer than this to the border are dropped, px.
+        memory: grids a track remembers its positions for (must cover the tracker's window).
+        fb_sigma: forward-backward error (px) at which an edge's weight halves.
+    """
+
+    blur_sigma: float = 1.0
+    window: int = 15
+    levels: int = 2
+    iterations: int = 10
+    max_fb_px: float = 0.5
+    min_distance: float = 7.0
+    quality: float = 0.01
+    max_features: int = 200
+    cells: tuple[int, int] = (4, 4)
+    border: float = 4.0
+    memory: int = 96
+    fb_sigma: float = 0.25
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.window, int) or self.window < 5 or self.window % 2 == 0:
+            raise ConfigError(f"window must be an odd integer >= 5, got {self.window!r}")
+        for name in ("levels", "iterations", "max_features", "memory"):
+            value = getattr(self, name)
+            if not isinstance(value, int) or value < (0 if name == "levels" else 1):
+                raise ConfigError(f"{name} must be a {'non-negative' if name == 'levels' else 'positive'} integer, "
+                                  f"got {value!r}")
+        for name in ("blur_sigma", "max_fb_px", "min_distance", "fb_sigma"):
+            if not getattr(self, name) > 0:
+                raise ConfigError(f"{name} must be positive, got {getattr(self, name)}")
+        if not 0 < self.quality < 1 or self.border < 0:
+            raise ConfigError(f"quality must lie in (0, 1) and border be >= 0, got {self.quality} and {self.border}")
+        if len(self.cells) != 2 or min(self.cells) < 1:
+            raise ConfigError(f"cells must be two positive integers, got {self.cells!r}")
+
+
+def event_image(voxel: np.ndarray, blur_sigma: float) -> np.ndarray:
+    """8-bit event image of a voxel grid: sum of |bins|, blurred, scaled so that its 99th
+    percentile over the pixels with events maps to 255.
+
+    Args:
+        voxel: (bins, H, W) voxel grid (any scale).
+        blur_sigma: Gaussian blur, px.
+
+    Returns:
+        (H, W) uint8 image (all zeros for an empty grid).
+    """
+    # the square root keeps a few busy pixels from dominating the image's contrast
+    img = np.sqrt(np.abs(voxel).sum(axis=0, dtype=np.float32))
+    img = cv2.GaussianBlur(img, (0, 0), blur_sigma)
+    seen = img[img > 0]
+    if seen.size == 0:
+        return np.zeros(img.shape, np.uint8)
+    scale = float(np.percentile(seen, 99))
+    return np.clip(img * (255.0 / scale), 0, 255).astype(np.uint8)
+
+
+def spread_selection(points: np.ndarray, age: np.ndarray, count: int, size: tuple[int, int], cells: tuple[int, int],
+                     tiebreak: np.ndarray) -> np.ndarray:
+    """Indices of at most ``count`` points, taken round-robin over the cells of a grid, the oldest
+    first within each cell (ties broken by ``tiebreak``).
+
+    Args:
+        points: (N, 2) x, y, px.
+        age: (N,) grids each point has lived.
+        count: how many to take.
+        size: (height, width) of the image, px.
+        cells: (rows, cols) of the grid.
+        tiebreak: (N,) random keys.
+
+    Returns:
+        (min(count, N),) int64 indices, in the order taken.
+    """
+    n = len(points)
+    if n == 0:
+        return np.zeros(0, np.int64)
+    rows, cols = cells
+    cy = np.clip((points[:, 1] * rows / size[0]).astype(np.int64), 0, rows - 1)
+    cx = np.clip((points[:, 0] * cols / size[1]).astype(np.int64), 0, cols - 1)
+    cell = cy * cols + cx
+    order = np.lexsort((tiebreak, -age, cell))  # by cell, then oldest, then random
+    sorted_cell = cell[order]
+    first = np.searchsorted(sorted_cell, sorted_cell, side="left")
+    rank = np.empty(n, np.int64)
+    rank[order] = np.arange(n) - first
+    pick = np.lexsort((tiebreak, rank))  # round r of every cell before round r + 1
+    return pick[:count]
+
+
+class KLTSource(UpdateSource):
+    """Chained Lucas-Kanade tracks on event images (see the module docstring); no weights needed.
+
+    Args:
+        bins: temporal bins of the voxel grids.
+        patch_size: side P of the patches.
+        config: tracking settings (default :class:`KLTConfig`).
+    """
+
+    hidden_dim = 0
+
+    def __init__(self, bins: int = 5, patch_size: int = 3, config: KLTConfig | None = None):
+        self.bins = bins
+        self.patch_size = patch_size
+        self.config = config if config is not None else KLTConfig()
+
+    def reset(self, capacity: int, patches_per_frame: int, intrinsics: Tensor, image_size: tuple[int, int]) -> None:
+        cfg = self.config
+        height, width = image_size
+        smallest = max(cfg.window, 4 * self.patch_size, int(2 * cfg.border) + 1)
+        if height < smallest or width < smallest:
+            raise TrackingError(
+                f"the sensor ({width}x{height}) is smaller than the feature tracker's {smallest}x{smallest} px "
+                f"window: it needs at least {smallest} px each way"
+            )
+        if cfg.memory <= capacity:
+            raise ConfigError(f"memory ({cfg.memory}) must exceed the tracker's capacity ({capacity} frames)")
+        self._size = (height, width)
+        self._bounds = feature_size(height, width)
+        self._per_frame = patches_per_frame
+        self._rows = 64 * cfg.max_features  # track rows; a row is reused after this many new tracks
+        self._pos = np.full((self._rows, cfg.memory, 2), np.nan, np.float32)
+        self._cum = np.zeros((self._rows, cfg.memory), np.float64)  # summed squared fb errors since birth
+        self._id = np.full(self._rows, NO_TRACK, np.int64)
+        self._born = np.zeros(self._rows, np.int64)
+        self._next_id = 0
+        self._live = np.zeros(0, np.int64)  # ids of the live tracks
+        self._step = np.zeros((0, 2), np.float32)  # their last displacement, px
+        self._grid = -1  # grids extracted since the reset
+        self._image: np.ndarray | None = None  # the previous grid's event image
+        self._slot_grid = np.full(capacity, -1, np.int64)
+        self._slot_tracks = np.full((capacity, patches_per_frame), NO_TRACK, np.int64)
+
+    # -- tracking ------------------------------------------------------------------------------
+
+    def _lk(self, prev: np.ndarray, nxt: np.ndarray, pts: np.ndarray, guess: np.ndarray):
+        cfg = self.config
+        criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, cfg.iterations, 0.01)
+        out, status, _ = cv2.calcOpticalFlowPyrLK(prev, nxt, pts.reshape(-1, 1, 2), guess.reshape(-1, 1, 2).copy(),
+                                                  winSize=(cfg.window, cfg.window), maxLevel=cfg.levels,
+                                                  criteria=criteria, flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
+        return out.reshape(-1, 2), status.reshape(-1).astype(bool)
+
+    def _inside(self, pts: np.ndarray) -> np.ndarray:
+        b = self.config.border
+        h, w = self._size
+        return (pts[:, 0] >= b) & (pts[:, 1] >= b) & (pts[:, 0] <= w - 1 - b) & (pts[:, 1] <= h - 1 - b)
+
+    def _advance(self, image: np.ndarray) -> None:
+        """Track the live features from the previous grid into this one (column ``self._grid``)."""
+        if self._image is None or self._live.size == 0:
+            self._live, self._step = self._live[:0], self._step[:0]
+            return
+        col_prev, col = (self._grid - 1) % self.config.memory, self._grid % self.config.memory
+        rows = self._live % self._rows
+        start = self._pos[rows, col_prev]
+        fwd, ok_f = self._lk(self._image, image, start, start + self._step)
+        back, ok_b = self._lk(image, self._image, fwd, start)
+        fb = np.linalg.norm(back - start, axis=1)
+        keep = ok_f & ok_b & np.isfinite(fb) & (fb < self.config.max_fb_px) & self._inside(fwd)
+        rows = rows[keep]
+        self._pos[rows, col] = fwd[keep]
+        self._cum[rows, col] = self._cum[rows, col_prev] + fb[keep].astype(np.float64) ** 2
+        self._step = (fwd - start)[keep]
+        self._live = self._live[keep]
+
+    def _detect(self, image: np.ndarray) -> None:
+        """New features where the image has corners and no live feature is near."""
+        cfg = self.config
+        room = cfg.max_features - self._live.size
+        if room <= 0:
+            return
+        mask = np.full(image.shape, 255, np.uint8)
+        col = self._grid % cfg.memory
+        r = int(np.ceil(cfg.min_distance))
+        for x, y in np.rint(self._pos[self._live % self._rows, col]).astype(np.int64):
+            cv2.circle(mask, (int(x), int(y)), r, 0, -1)
+        b = int(np.ceil(cfg.border))
+        mask[:b], mask[-b - 1 :], mask[:, :b], mask[:, -b - 1 :] = 0, 0, 0, 0
+        found = cv2.goodFeaturesToTrack(image, room, cfg.quality, cfg.min_distance, mask=mask, blockSize=5)
+        if found is None:
+            return
+        pts = found.reshape(-1, 2).astype(np.float32)
+        ids = np.arange(self._next_id, self._next_id + len(pts), dtype=np.int64)
+        self._next_id += len(pts)
+        rows = ids % self._rows
+        self._pos[rows] = np.nan
+        self._cum[rows] = 0.0
+        self._id[rows] = ids
+        self._born[rows] = self._grid
+        self._pos[rows, col] = pts
+        self._live = np.concatenate([self._live, ids])
+        self._step = np.concatenate([self._step, np.zeros((len(pts), 2), np.float32)])
+
+    def extract(self, voxel: Tensor, t_us: int, slot: int, generator: torch.Generator) -> Tensor:
+        cfg = self.config
+        image = event_image(voxel.detach().float().cpu().numpy(), cfg.blur_sigma)
+        self._grid += 1
+        self._pos[:, self._grid % cfg.memory] = np.nan  # the column of the grid `memory` ago
+        self._advance(image)
+        self._detect(image)
+        self._image = image
+        m = self._per_frame
+        col = self._grid % cfg.memory
+        rows = self._live % self._rows
+        pts = self._pos[rows, col]
+        tiebreak = torch.rand(len(pts), generator=generator, device=generator.device).cpu().numpy()
+        pick = spread_selection(pts, self._grid - self._born[rows], m, self._size, cfg.cells, tiebreak)
+        tracks = np.full(m, NO_TRACK, np.int64)
+        tracks[: len(pick)] = self._live[pick]
+        centres = np.empty((m, 2), np.float64)
+        centres[: len(pick)] = pts[pick] / 4.0
+        # patches without a feature sit at the centre of the image; their edges get weight 0
+        centres[len(pick) :] = [(self._bounds[1] - 1) / 2.0, (self._bounds[0] - 1) / 2.0]
+        self._slot_grid[slot] = self._grid
+        self._slot_tracks[slot] = tracks
+        r = self.patch_size // 2
+        steps = np.arange(-r, r + 1, dtype=np.float64)
+        px = np.broadcast_to(centres[:, 0, None, None] + steps[None, None, :], (m, 2 * r + 1, 2 * r + 1))
+        py = np.broadcast_to(centres[:, 1, None, None] + steps[None, :, None], px.shape)
+        patches = np.stack([px, py, np.ones_like(px)], axis=1).astype(np.float32)
+        return torch.from_numpy(patches).to(voxel.device)
+
+    def update(self, hidden: Tensor, coords: Tensor, edges: Edges) -> tuple[Tensor, Tensor, Tensor]:
+        cfg = self.config
+        src = edges.src_slot.cpu().numpy()
+        dst_grid = self._slot_grid[edges.dst_slot.cpu().numpy()]
+        track = self._slot_tracks[src, edges.patch.cpu().numpy()]
+        rows = np.where(track >= 0, track, 0) % self._rows
+        known = (track >= 0) & (self._id[rows] == track) & (dst_grid >= 0) & (self._grid - dst_grid < cfg.memory)
+        col = np.where(known, dst_grid, 0) % cfg.memory
+        target = self._pos[rows, col].astype(np.float64) / 4.0
+        valid = known & np.isfinite(target).all(axis=1)
+        c = self.patch_size // 2
+        current = coords[:, c, c].double().cpu().numpy()
+        delta = np.where(valid[:, None], target - current, 0.0)
+        # the forward-backward error accumulated along the chain between the two grids
+        fb = self._chain_error(rows, self._slot_grid[src], dst_grid, valid)
+        weight = np.where(valid, 1.0 / (1.0 + (fb / cfg.fb_sigma) ** 2), 0.0)
+        weight = np.repeat(weight[:, None], 2, axis=1)
+        dev = coords.device
+        return hidden, torch.from_numpy(delta).float().to(dev), torch.from_numpy(weight).float().to(dev)
+
+    def _chain_error(self, rows: np.ndarray, src_grid: np.ndarray, dst_grid: np.ndarray, valid: np.ndarray) -> np.ndarray:
+        """(E,) root sum of squares of the forward-backward errors of the steps between the grids
+        of each edge's source and target frames (0 for invalid edges)."""
+        mem = self.config.memory
+        a = self._cum[rows, np.where(valid, src_grid, 0) % mem]
+        b = self._cum[rows, np.where(valid, dst_grid, 0) % mem]
+        return np.where(valid, np.sqrt(np.abs(a.astype(np.float64) - b)), 0.0)
+
+
+#: The VO preset that goes with :class:`KLTSource` (see :data:`eventvo.vo.config.PRESETS`).
+PRESET = "classical"
+
+
+def default_source() -> tuple[KLTSource, str]:
+    """The front-end used when no trained weights are given, and the name of its VO preset."""
+    return KLTSource(), PRESET
+
+
+__all__ = ["KLTConfig", "PRESET", "default_source", "KLTSource", "event_image", "spread_selection"]
