@@ -354,16 +354,17 @@ def _cmd_train(args: argparse.Namespace) -> int:
 def _add_network_options(p: argparse.ArgumentParser, config_help: str) -> None:
     """``--weights``, ``--config`` and ``--device``, as :func:`_tracking_setup` reads them."""
     p.add_argument("--weights", metavar="CKPT",
-                   help="network checkpoint: an eventvo checkpoint or the official DEVO file (default: the bundled "
-                        "compact network)")
+                   help="network checkpoint: an eventvo checkpoint or the official DEVO file (default for run and "
+                        "demo: feature tracks that need no trained weights; for benchmark: the bundled network)")
     p.add_argument("--config", metavar="SPEC", help=config_help)
     p.add_argument("--device", default="auto", help="auto (default: CUDA when available), cpu, cuda, cuda:K")
 
 
 def _add_tracking_options(p: argparse.ArgumentParser) -> None:
     """Options shared by ``run`` and ``demo``: the network, the tracker settings, where to run."""
-    _add_network_options(p, "VO settings: a preset (paper, rpg, mvsec, uzh-fpv, eds, cpu-fast) or a YAML file "
-                            "(default: cpu-fast for the compact network, paper for the paper's)")
+    _add_network_options(p, "VO settings: a preset (paper, rpg, mvsec, uzh-fpv, eds, cpu-fast, classical) or a YAML file "
+                            "(default: classical for the feature-track front-end, cpu-fast for the compact network, paper for "
+                            "the paper's)")
     p.add_argument("--seed", type=int, default=0, help="seed of the patch sampling (same seed, same trajectory)")
     p.add_argument("--threads", type=int, default=1, metavar="N",
                    help="CPU threads of torch (default 1: the per-grid operations are too small to gain from more, "
@@ -371,16 +372,18 @@ def _add_tracking_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--quiet", action="store_true", help="no progress bar")
 
 
-def _tracking_setup(args: argparse.Namespace, need_model: bool = True):
-    """(network, VO config, device) from the options of :func:`_add_tracking_options`.
+def _tracking_setup(args: argparse.Namespace, need_model: bool = True, feature_tracks: bool = False):
+    """(network or update source, VO config, device) from the options of :func:`_add_tracking_options`.
 
     With ``need_model`` False no network is loaded (None) and the config defaults to cpu-fast.
+    With ``feature_tracks`` and no ``--weights``, the front-end is the one that needs no trained
+    weights (:func:`eventvo.vo.default_source`) and the config defaults to its preset.
     """
     import torch
 
     from .device import resolve_device
     from .errors import ConfigError
-    from .vo import VOConfig, default_config_name, load_model, load_vo_config
+    from .vo import VOConfig, default_config_name, default_source, load_model, load_vo_config
 
     device = resolve_device(args.device, "--device")
     if args.threads < 1:
@@ -388,9 +391,21 @@ def _tracking_setup(args: argparse.Namespace, need_model: bool = True):
     torch.set_num_threads(args.threads)
     if not need_model:
         return None, load_vo_config(args.config or "cpu-fast"), device
+    if feature_tracks and args.weights is None:
+        source, preset = default_source()
+        return source, load_vo_config(args.config or preset), device
     model, _ = load_model(args.weights, device)
     config = load_vo_config(args.config) if args.config else VOConfig.preset(default_config_name(model))
     return model, config, device
+
+
+def _front_end(model) -> str:
+    """One line naming the front-end that tracks."""
+    from .vo import KLTSource
+
+    if isinstance(model, KLTSource):
+        return "feature tracks (Lucas-Kanade on event images; no trained weights). --weights CKPT uses a DEVO network"
+    return f"DEVO network ({type(model).__name__}, {sum(p.numel() for p in model.parameters()):,} parameters)"
 
 
 def _track_with_ground_truth_flow(path, config, device, seed: int):
@@ -504,7 +519,8 @@ def _cmd_run(args: argparse.Namespace) -> int:
     for path in (out, args.plot, args.ply):
         if path is not None and not Path(path).parent.is_dir():
             raise ConfigError(f"{path}: the folder {Path(path).parent} does not exist")
-    model, config, device = _tracking_setup(args)
+    model, config, device = _tracking_setup(args, feature_tracks=True)
+    print(f"front-end  {_front_end(model)}", flush=True)
     result = _track_with_progress(
         _open_input(args), model, config, device, args.seed, args.quiet, calib=args.calib,
         intrinsics=args.intrinsics, camera=args.camera, window_ms=args.window_ms, window_events=args.window_events,
@@ -517,12 +533,12 @@ def _add_demo(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", default="eventvo-demo", metavar="DIR", help="output folder (default ./eventvo-demo)")
     p.add_argument("--refresh", action="store_true", help="simulate the demo sequence again instead of using the cache")
     p.add_argument("--ground-truth-flow", action="store_true",
-                   help="track with the simulator's exact flow (weights 1) instead of the network: a check of the "
+                   help="track with the simulator's exact flow (weights 1) instead of the front-end: a check of the "
                         "patch graph, bundle adjustment and keyframing that involves no learning")
     _add_tracking_options(p)
 
 
-@_command("demo", "simulate (once, cached) a short sequence, track it with the bundled network, print the metrics")
+@_command("demo", "simulate (once, cached) a short sequence, track it (feature tracks, or --weights), print the metrics")
 def _cmd_demo(args: argparse.Namespace) -> int:
     from pathlib import Path
 
@@ -535,7 +551,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise InputError(out, f"cannot create the output folder ({exc.strerror})") from None
-    model, config, device = _tracking_setup(args, need_model=not args.ground_truth_flow)
+    model, config, device = _tracking_setup(args, need_model=not args.ground_truth_flow, feature_tracks=True)
     seq = DEMO_SEQUENCE
     if args.refresh or not demo_path(seq).is_file():
         total = seq.duration_s
@@ -550,6 +566,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         result = _track_with_ground_truth_flow(path, config, device, args.seed)
         print("source      ground-truth flow (no network: this checks the geometric back-end only)")
     else:
+        print(f"front-end   {_front_end(model)}", flush=True)
         result = _track_with_progress(path, model, config, device, args.seed, args.quiet)
     from .trajectory import write_tum
 

@@ -64,7 +64,13 @@ class VOConfig:
         max_step: an update diverged when BA moves a camera of its window further than this from
             the previous frame, in units of the median depth of the window's patches.
         crop_346: crop one column on each side of 346-pixel-wide sensors (as the paper does).
-        window_ms: window length for inputs without image timestamps, ms.
+        window_ms: window length for inputs without image timestamps, ms (unless
+            ``window_events_per_px`` is set).
+        window_events_per_px: when > 0, inputs without image timestamps are cut into windows of
+            this many events per sensor pixel instead (the window then follows the event rate:
+            short when the scene moves fast, long when it moves slowly).
+        min_windows: with ``window_events_per_px``, windows are made smaller if needed so that a
+            short recording still gives at least this many (0: no minimum).
         window_scale: windows anchored at image timestamps last this fraction of the mean image
             interval (0.5 on EDS).
     """
@@ -94,6 +100,8 @@ class VOConfig:
     max_step: float = 10.0
     crop_346: bool = True
     window_ms: float = 50.0
+    window_events_per_px: float = 0.0
+    min_windows: int = 0
     window_scale: float = 1.0
 
     def __post_init__(self) -> None:
@@ -130,6 +138,9 @@ class VOConfig:
                 raise ConfigError(f"{name} must be >= 0, got {getattr(self, name)}")
         if not 0.0 <= self.motion_damping <= 1.0:
             raise ConfigError(f"motion_damping must lie in [0, 1], got {self.motion_damping}")
+        if not self.window_events_per_px >= 0 or not isinstance(self.min_windows, int) or self.min_windows < 0:
+            raise ConfigError(f"window_events_per_px and min_windows must be >= 0, got {self.window_events_per_px} "
+                              f"and {self.min_windows!r}")
         if not self.window_ms > 0 or not self.window_scale > 0:
             raise ConfigError(f"window_ms and window_scale must be positive, got {self.window_ms} and {self.window_scale}")
 
@@ -165,7 +176,9 @@ _PAPER = VOConfig()
 #: half the image interval; ``cpu-fast``: the compact network's CPU setting (24 patches per frame,
 #: patch lifetime 8, removal window 10, optimisation window 8: a few thousand edges per update
 #: instead of ~40,000, and still tolerant of the flow errors a network makes; see docs/design.md,
-#: "VO engine").
+#: "VO engine"); ``classical``: the setting of the feature-track front-end that needs no weights
+#: (:class:`~eventvo.vo.klt.KLTSource`): windows of 0.1 events per pixel (at least 30 per
+#: recording), keyframes kept from 2 px of flow, a motion probe of 1 px.
 PRESETS: dict[str, VOConfig] = {
     "paper": _PAPER,
     "rpg": dataclasses.replace(_PAPER, keyframe_threshold=5.0),
@@ -185,6 +198,10 @@ PRESETS: dict[str, VOConfig] = {
         removal_window=12,
         optimization_window=8,
         patch_lifetime=10,
+        keyframe_threshold=2.0,
+        motion_probe_px=1.0,
+        window_events_per_px=0.1,
+        min_windows=30,
     ),
 }
 

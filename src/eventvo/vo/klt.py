@@ -18,6 +18,7 @@ motion probe) or frames it removes (keyframing) still serve as links of the chai
 
 from __future__ import annotations
 
+import collections
 from dataclasses import dataclass
 
 import cv2
@@ -38,6 +39,9 @@ class KLTConfig:
     """Settings of :class:`KLTSource` (pixels at full resolution).
 
     Attributes:
+        accumulate: grids summed into each event image (the newest and those before it):
+            consecutive images then share most of their events and look alike, so tracks live
+            longer; the image's features lag the newest grid by about half of that span.
         blur_sigma: standard deviation of the Gaussian blur of the event image, px.
         window: side of the Lucas-Kanade window, px (odd).
         levels: pyramid levels above the full-resolution image.
@@ -50,8 +54,10 @@ class KLTConfig:
         border: features closer than this to the border are dropped, px.
         memory: grids a track remembers its positions for (must cover the tracker's window).
         fb_sigma: forward-backward error (px) at which an edge's weight halves.
+        robust_px: revision (px at 1/4 resolution) at which an edge's weight halves (Cauchy).
     """
 
+    accumulate: int = 3
     blur_sigma: float = 1.0
     window: int = 15
     levels: int = 2
@@ -64,16 +70,17 @@ class KLTConfig:
     border: float = 4.0
     memory: int = 96
     fb_sigma: float = 0.25
+    robust_px: float = 1.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.window, int) or self.window < 5 or self.window % 2 == 0:
             raise ConfigError(f"window must be an odd integer >= 5, got {self.window!r}")
-        for name in ("levels", "iterations", "max_features", "memory"):
+        for name in ("accumulate", "levels", "iterations", "max_features", "memory"):
             value = getattr(self, name)
             if not isinstance(value, int) or value < (0 if name == "levels" else 1):
                 raise ConfigError(f"{name} must be a {'non-negative' if name == 'levels' else 'positive'} integer, "
                                   f"got {value!r}")
-        for name in ("blur_sigma", "max_fb_px", "min_distance", "fb_sigma"):
+        for name in ("blur_sigma", "max_fb_px", "min_distance", "fb_sigma", "robust_px"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"{name} must be positive, got {getattr(self, name)}")
         if not 0 < self.quality < 1 or self.border < 0:
@@ -82,19 +89,19 @@ class KLTConfig:
             raise ConfigError(f"cells must be two positive integers, got {self.cells!r}")
 
 
-def event_image(voxel: np.ndarray, blur_sigma: float) -> np.ndarray:
-    """8-bit event image of a voxel grid: sum of |bins|, blurred, scaled so that its 99th
-    percentile over the pixels with events maps to 255.
+def event_image(voxels: list[np.ndarray], blur_sigma: float) -> np.ndarray:
+    """8-bit event image of consecutive voxel grids: the square root of the sum of their |bins|,
+    blurred, scaled so that its 99th percentile over the pixels with events maps to 255.
 
     Args:
-        voxel: (bins, H, W) voxel grid (any scale).
+        voxels: (bins, H, W) voxel grids (any scale), e.g. the newest grid and those before it.
         blur_sigma: Gaussian blur, px.
 
     Returns:
-        (H, W) uint8 image (all zeros for an empty grid).
+        (H, W) uint8 image (all zeros for empty grids).
     """
     # the square root keeps a few busy pixels from dominating the image's contrast
-    img = np.sqrt(np.abs(voxel).sum(axis=0, dtype=np.float32))
+    img = np.sqrt(sum(np.abs(v).sum(axis=0, dtype=np.float32) for v in voxels))
     img = cv2.GaussianBlur(img, (0, 0), blur_sigma)
     seen = img[img > 0]
     if seen.size == 0:
@@ -174,6 +181,7 @@ class KLTSource(UpdateSource):
         self._live = np.zeros(0, np.int64)  # ids of the live tracks
         self._step = np.zeros((0, 2), np.float32)  # their last displacement, px
         self._grid = -1  # grids extracted since the reset
+        self._recent: collections.deque[np.ndarray] = collections.deque(maxlen=cfg.accumulate)
         self._image: np.ndarray | None = None  # the previous grid's event image
         self._slot_grid = np.full(capacity, -1, np.int64)
         self._slot_tracks = np.full((capacity, patches_per_frame), NO_TRACK, np.int64)
@@ -241,7 +249,8 @@ class KLTSource(UpdateSource):
 
     def extract(self, voxel: Tensor, t_us: int, slot: int, generator: torch.Generator) -> Tensor:
         cfg = self.config
-        image = event_image(voxel.detach().float().cpu().numpy(), cfg.blur_sigma)
+        self._recent.append(voxel.detach().float().cpu().numpy())
+        image = event_image(list(self._recent), cfg.blur_sigma)
         self._grid += 1
         self._pos[:, self._grid % cfg.memory] = np.nan  # the column of the grid `memory` ago
         self._advance(image)
@@ -284,6 +293,9 @@ class KLTSource(UpdateSource):
         # the forward-backward error accumulated along the chain between the two grids
         fb = self._chain_error(rows, self._slot_grid[src], dst_grid, valid)
         weight = np.where(valid, 1.0 / (1.0 + (fb / cfg.fb_sigma) ** 2), 0.0)
+        # Cauchy weights on the revision: called before every BA step, this is iteratively
+        # reweighted least squares, so a drifted track stops pulling once the others agree
+        weight = weight / (1.0 + (np.linalg.norm(delta, axis=1) / cfg.robust_px) ** 2)
         weight = np.repeat(weight[:, None], 2, axis=1)
         dev = coords.device
         return hidden, torch.from_numpy(delta).float().to(dev), torch.from_numpy(weight).float().to(dev)
