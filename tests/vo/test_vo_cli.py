@@ -109,14 +109,22 @@ def test_bad_inputs_give_one_line_errors_and_no_output(files, tmp_path, capsys):
     assert outputs(tmp_path) == sorted(["bad.yaml", "corrupt.h5", "events.txt", "junk.pt", "sparse.txt"])
 
 
-def test_missing_bundled_weights_is_a_clear_error(files, tmp_path, capsys, monkeypatch):
-    seq, _, config = files
+def test_run_and_demo_without_weights_use_the_feature_tracks(files, tmp_path, capsys, monkeypatch):
+    seq, _, _ = files
     monkeypatch.setattr(export_module, "BUNDLED_WEIGHTS", tmp_path / "weights" / "compact.pt")
-    expect_error(capsys, ["run", str(seq), "--quiet", "--out", str(tmp_path / "t.txt")], "no trained weights are bundled",
-                 "--weights")
+    out = tmp_path / "t.txt"
+    assert main(["run", str(seq), "--quiet", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "front-end  feature tracks" in text and "no trained weights" in text
+    assert "events each" in text  # no image timestamps: windows from the event count
+    assert len(read_tum(out)) >= VOConfig.preset("classical").min_windows
     monkeypatch.setenv("EVENTVO_CACHE", str(tmp_path / "cache"))
-    expect_error(capsys, ["demo", "--quiet", "--out", str(tmp_path / "demo")], "no trained weights are bundled")
-    assert not (tmp_path / "t.txt").exists() and not (tmp_path / "cache").exists()
+    monkeypatch.setattr(demo_module, "DEMO_SEQUENCE", TINY_SIM)
+    cached = demo_module.demo_path(TINY_SIM)
+    cached.parent.mkdir(parents=True)
+    cached.write_bytes(seq.read_bytes())
+    assert main(["demo", "--quiet", "--out", str(tmp_path / "demo")]) == 0
+    assert "front-end   feature tracks" in capsys.readouterr().out
 
 
 def test_demo_tracks_the_cached_sequence(files, tmp_path, capsys, monkeypatch):

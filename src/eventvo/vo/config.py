@@ -178,7 +178,8 @@ _PAPER = VOConfig()
 #: instead of ~40,000, and still tolerant of the flow errors a network makes; see docs/design.md,
 #: "VO engine"); ``classical``: the setting of the feature-track front-end that needs no weights
 #: (:class:`~eventvo.vo.klt.KLTSource`): windows of 0.1 events per pixel (at least 30 per
-#: recording), keyframes kept from 2 px of flow, a motion probe of 1 px.
+#: recording), keyframes kept from 2 px of flow, a motion probe of 0.25 px (a
+#: short clip of slow motion must still collect its initial frames).
 PRESETS: dict[str, VOConfig] = {
     "paper": _PAPER,
     "rpg": dataclasses.replace(_PAPER, keyframe_threshold=5.0),
@@ -199,7 +200,7 @@ PRESETS: dict[str, VOConfig] = {
         optimization_window=8,
         patch_lifetime=10,
         keyframe_threshold=2.0,
-        motion_probe_px=1.0,
+        motion_probe_px=0.25,
         window_events_per_px=0.1,
         min_windows=30,
     ),

@@ -1,0 +1,125 @@
+"""The feature-track front-end (:mod:`eventvo.vo.klt`): its pieces against brute force, tracking
+of known motion, bad input, and the real slider recording."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+
+from eventvo.errors import TrackingError
+from eventvo.events.calibration import Calibration
+from eventvo.vo import KLTConfig, KLTSource, Tracker, VOConfig, track_file
+from eventvo.vo.klt import event_image, spread_selection
+from eventvo.vo.sources import Edges
+
+SLIDER = Path(__file__).resolve().parents[3] / "shared" / "data" / "ecd_slider_depth_first50k"
+
+
+def brute_blur(img: np.ndarray, sigma: float) -> np.ndarray:
+    """Separable Gaussian blur with OpenCV's kernel size for float images and reflect-101 borders."""
+    k = int(round(sigma * 8 + 1)) | 1
+    r = k // 2
+    x = np.arange(-r, r + 1)
+    g = np.exp(-(x**2) / (2 * sigma**2))
+    g /= g.sum()
+    padded = np.pad(img.astype(np.float64), r, mode="reflect")
+    rows = sum(g[i] * padded[:, i : i + img.shape[1]] for i in range(k))
+    return sum(g[i] * rows[i : i + img.shape[0]] for i in range(k))
+
+
+def test_event_image_matches_a_brute_force_computation():
+    rng = np.random.default_rng(0)
+    grids = [rng.normal(size=(5, 30, 40)) * (rng.random((5, 30, 40)) < 0.2) for _ in range(2)]
+    img = event_image(grids, 1.5).astype(np.float64)
+    raw = brute_blur(np.sqrt(sum(np.abs(v).sum(axis=0) for v in grids)), 1.5)
+    want = np.clip(raw * 255.0 / np.percentile(raw[raw > 0], 99), 0, 255)
+    assert np.abs(img - np.floor(want)).max() <= 1.0
+    assert not event_image([np.zeros((5, 30, 40))], 1.0).any()
+
+
+def brute_spread(points, age, count, size, cells, tiebreak):
+    """Round robin over cells in cell order... taken per round in random order, as specified."""
+    rows, cols = cells
+    cell = [min(int(p[1] * rows / size[0]), rows - 1) * cols + min(int(p[0] * cols / size[1]), cols - 1) for p in points]
+    queues = {}
+    for i in sorted(range(len(points)), key=lambda i: (cell[i], -age[i], tiebreak[i])):
+        queues.setdefault(cell[i], []).append(i)
+    taken = []
+    depth = 0
+    while len(taken) < min(count, len(points)):
+        this_round = [q[depth] for q in queues.values() if len(q) > depth]
+        taken += sorted(this_round, key=lambda i: tiebreak[i])
+        depth += 1
+    return taken[:count]
+
+
+@pytest.mark.parametrize("count", [1, 7, 40, 500])
+def test_spread_selection_matches_a_brute_force_round_robin(count):
+    rng = np.random.default_rng(count)
+    pts = rng.random((120, 2)) * [80, 60]
+    age = rng.integers(0, 5, 120)
+    tie = rng.random(120)
+    got = spread_selection(pts, age, count, (60, 80), (3, 4), tie)
+    assert got.tolist() == brute_spread(pts, age, count, (60, 80), (3, 4), tie)
+
+
+def blob_voxel(centres: np.ndarray, height: int, width: int) -> torch.Tensor:
+    """(5, H, W) grid of Gaussian blobs (sigma 1.5 px) at ``centres`` (N, 2) x, y: a smooth image
+    whose features sit at known sub-pixel positions."""
+    ys, xs = np.mgrid[0:height, 0:width].astype(np.float64)
+    img = np.zeros((height, width))
+    for x, y in centres:
+        img += np.exp(-((xs - x) ** 2 + (ys - y) ** 2) / (2 * 1.5**2))
+    return torch.from_numpy(np.repeat(img[None], 5, axis=0).astype(np.float32))
+
+
+def test_tracks_follow_a_known_sub_pixel_translation():
+    h, w = 72, 96
+    rng = np.random.default_rng(3)
+    base = rng.random((60, 2)) * [w - 30, h - 30] + 15
+    shift = np.array([0.8, -0.45])  # px per grid, full resolution
+    src = KLTSource(config=KLTConfig(accumulate=1))
+    src.reset(8, 16, torch.ones(4), (h, w))
+    gen = torch.Generator().manual_seed(0)
+    patches = [src.extract(blob_voxel(base + k * shift, h, w), k, k, gen) for k in range(4)]
+    # edges from frame 0's patches into frame 3 and from frame 3's back into frame 0
+    m = 16
+    p = torch.arange(m)
+    for a, b in ((0, 3), (3, 0)):
+        centres = patches[a][:, :2, 1, 1]
+        coords = centres[:, None, None, :].expand(m, 3, 3, 2).contiguous()
+        edges = Edges(torch.full((m,), a), torch.full((m,), b), a * m + p, torch.full((m,), a), torch.full((m,), b), p)
+        _, delta, weight = src.update(torch.zeros(m, 0), coords, edges)
+        ok = weight[:, 0] > 0
+        assert ok.float().mean() >= 0.75
+        want = torch.tensor((b - a) * shift / 4.0, dtype=torch.float32)
+        assert (delta[ok] - want).abs().max() < 0.03  # px at 1/4 resolution (0.12 px at full resolution)
+
+
+def test_a_sensor_smaller_than_the_tracking_window_is_a_clear_error():
+    calib = Calibration(12, 10, 10.0, 10.0, 5.5, 4.5)
+    with pytest.raises(TrackingError, match="smaller than the feature tracker"):
+        Tracker(KLTSource(), calib, VOConfig.preset("classical"))
+
+
+def test_empty_windows_give_a_clear_error():
+    calib = Calibration(96, 72, 77.0, 77.0, 47.5, 35.5)
+    tracker = Tracker(KLTSource(), calib, VOConfig.preset("classical"))
+    for k in range(5):
+        tracker.track(1000 * (k + 1), torch.zeros(5, 72, 96))
+    with pytest.raises(TrackingError, match="no usable voxel grid"):
+        tracker.finish()
+
+
+@pytest.mark.skipif(not SLIDER.is_dir(), reason="the ECD slider_depth clip is not present")
+@pytest.mark.slow
+def test_the_real_slider_clip_initialises_and_moves_along_plus_x():
+    result = track_file(SLIDER, KLTSource(), VOConfig.preset("classical"))
+    assert result.stats.initialized and result.stats.grids >= VOConfig.preset("classical").min_windows
+    poses = result.trajectory.poses
+    assert np.isfinite(poses).all()
+    step = poses[-1, :3] - poses[0, :3]  # the first pose is the identity: camera axes = world axes
+    assert step[0] > 0.5 * np.linalg.norm(step)
