@@ -2,18 +2,21 @@
 
     python benchmarks/bench_frontend.py /work/data/heldout
     python benchmarks/bench_frontend.py /work/data/heldout --config classical --window-ms 50
+    python benchmarks/bench_frontend.py /work/data/heldout/slow_handheld_009000.h5 --blackout 2.5
 
 Every ``*.h5`` file and every folder with an ``events.txt`` under the given folder(s) is tracked
 with :func:`eventvo.vo.track_file` exactly as the plain ``eventvo run FILE`` does (the
 :class:`~eventvo.vo.klt.KLTSource` front-end, the ``classical`` preset, the default windows), and
 compared with its ground truth (Sim(3) alignment). Reported per recording: ATE as % of the path,
 ATE over the identity baseline's ATE, R_rmse, the failure verdict, grids and grids/s; then the
-median ATE % of path.
+median ATE % of path. ``--blackout S`` removes the events of [S, S + 0.6) s after the
+recording's start (a sensor blackout) before tracking, and also reports whether every pose is finite.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import time
 from pathlib import Path
 
@@ -21,6 +24,8 @@ import numpy as np
 import torch
 
 from eventvo.eval import evaluate
+from eventvo.events import EventArray
+from eventvo.events.formats import open_recording
 from eventvo.vo import default_source, load_vo_config, track_file
 
 
@@ -35,6 +40,13 @@ def recordings(folders: list[Path]) -> list[Path]:
     return found
 
 
+def blackout(events: EventArray, start_s: float, length_s: float) -> EventArray:
+    """The events without those of [start, start + length) s after the first event."""
+    t0 = events.t_start + int(start_s * 1e6)
+    a, b = events.index_at(t0), events.index_at(t0 + int(length_s * 1e6))
+    return EventArray.concatenate([events.slice_index(0, a), events.slice_index(b, len(events))])
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("folders", type=Path, nargs="+", help="folders of recordings (or recordings)")
@@ -42,6 +54,8 @@ def main() -> None:
     parser.add_argument("--window-ms", type=float, default=None, help="back-to-back windows (default: eventvo run's)")
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--blackout", type=float, default=None, metavar="S",
+                        help="remove the events of [S, S + 0.6) s after the start before tracking")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     print("| recording | ATE [% path] | ATE / identity | R_rmse [deg] | failed | grids | grids/s |")
@@ -50,8 +64,11 @@ def main() -> None:
     for path in recordings(args.folders):
         source, name = default_source()
         config = load_vo_config(args.config or name)
+        recording = open_recording(path)
+        if args.blackout is not None:
+            recording = dataclasses.replace(recording, events=blackout(recording.events, args.blackout, 0.6))
         start = time.perf_counter()
-        result = track_file(path, source, config, window_ms=args.window_ms, seed=args.seed)
+        result = track_file(recording, source, config, window_ms=args.window_ms, seed=args.seed)
         wall = time.perf_counter() - start
         m = evaluate(result.trajectory, result.recording.groundtruth, lost=result.stats.lost).metrics
         ate = "--" if m.ate_path_pct is None else f"{m.ate_path_pct:.2f}"
@@ -59,8 +76,9 @@ def main() -> None:
         rot = "--" if m.rot_rmse_deg is None else f"{m.rot_rmse_deg:.2f}"
         if m.ate_path_pct is not None:
             ates.append(m.ate_path_pct)
+        finite = "" if args.blackout is None else f" all poses finite: {bool(np.isfinite(result.trajectory.poses).all())} |"
         print(f"| {path.stem if path.is_file() else path.name} | {ate} | {ratio} | {rot} | {'yes' if m.failed else 'no'} | "
-              f"{result.stats.grids} | {result.stats.grids / wall:.1f} |", flush=True)
+              f"{result.stats.grids} | {result.stats.grids / wall:.1f} |{finite}", flush=True)
     if ates:
         print(f"\nmedian ATE {float(np.median(ates)):.2f} % of path over {len(ates)} recordings")
 

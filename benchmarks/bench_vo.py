@@ -3,6 +3,7 @@
     python benchmarks/bench_vo.py --size compact --config cpu-fast --grids 2000 --threads 2
     python benchmarks/bench_vo.py --size devo --config paper --grids 60 --threads 1 --set keyframe_threshold=0
     python benchmarks/bench_vo.py --size devo --config paper --grids 1000 --device cuda
+    python benchmarks/bench_vo.py --source classical --grids 1000 --threads 2
 
 The input is a simulated room seen along a ``forward`` trajectory, one voxel grid per 50 ms at
 240x180: frames are rendered (not event-simulated, which would take far longer than the tracking)
@@ -16,7 +17,9 @@ keyframe test removes most frames and the window holds fewer edges than with rea
 :func:`eventvo.heap.retain_heap`). ``--device cuda`` tracks on a GPU (the voxel grids are made on
 the CPU and moved with each call, as ``eventvo run`` does; the clock stops after the device
 has finished each grid; the matmul peak and the resident memory stay the CPU's). Only
-``Tracker.track`` is timed. Reported: grids/s after the first ``--warmup`` grids, the median time per grid over grids
+``Tracker.track`` is timed. ``--source classical`` times the default front-end of ``eventvo run``
+instead (:class:`~eventvo.vo.klt.KLTSource`, no network; its preset unless ``--config`` is given;
+the motion probe stays on, since its flow is real). Reported: grids/s after the first ``--warmup`` grids, the median time per grid over grids
 100-200 and over the last 100 (cost must not grow with the sequence) with the median edge count of each (the
 window's size, which the keyframe test varies with the motion), edges and frames in the
 window at the end, resident memory after 200 grids and at the end, peak RSS, the network's
@@ -44,7 +47,7 @@ from eventvo.model import DEVONet, ModelConfig, network_cost
 from eventvo.sim.render import Renderer
 from eventvo.sim.scene import SceneConfig, generate_scene
 from eventvo.sim.trajectories import sample_trajectory
-from eventvo.vo import Tracker, load_vo_config
+from eventvo.vo import Tracker, default_source, load_vo_config
 
 WIDTH, HEIGHT, INTERVAL_US = 240, 180, 50_000
 
@@ -96,7 +99,9 @@ def voxel_stream(grids: int, seed: int):
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--size", default="compact", help="network size (compact, devo)")
-    ap.add_argument("--config", default="cpu-fast", help="VO preset or YAML")
+    ap.add_argument("--source", default="network", choices=("network", "classical"),
+                    help="front-end: the random-weight network (default) or the feature tracks of eventvo run")
+    ap.add_argument("--config", default=None, help="VO preset or YAML (default cpu-fast; classical with --source classical)")
     ap.add_argument("--grids", type=int, default=2000)
     ap.add_argument("--warmup", type=int, default=20)
     ap.add_argument("--threads", type=int, default=2)
@@ -123,10 +128,16 @@ def main() -> None:
         return
     torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
-    model = DEVONet(ModelConfig.preset(args.size)).eval()
-    model.correlation = functools.partial(model.correlation, kernel=args.correlation)
     overrides = {k: yaml.safe_load(v) for k, v in (item.split("=", 1) for item in args.set)}
-    config = dataclasses.replace(load_vo_config(args.config), motion_probe_px=0.0, **overrides)
+    if args.source == "classical":
+        model, preset = default_source()
+        args.config = args.config or preset
+        config = dataclasses.replace(load_vo_config(args.config), **overrides)
+    else:
+        model = DEVONet(ModelConfig.preset(args.size)).eval()
+        model.correlation = functools.partial(model.correlation, kernel=args.correlation)
+        args.config = args.config or "cpu-fast"
+        config = dataclasses.replace(load_vo_config(args.config), motion_probe_px=0.0, **overrides)
     calib, stream = voxel_stream(args.grids, args.seed)
     tracker = Tracker(model, calib, config, device=device, seed=args.seed)
     sync = torch.cuda.synchronize if device.type == "cuda" else (lambda: None)
@@ -145,11 +156,10 @@ def main() -> None:
     finish_s = time.perf_counter() - start
     times = np.asarray(times)
     steady = times[args.warmup :]
-    cost = network_cost(model, HEIGHT, WIDTH)
     mean_edges = float(np.mean(edges[args.warmup :]))
-    macs = cost.macs_per_frame(int(mean_edges))
     s = tracker.stats
-    print(f"network {args.size} ({cost.parameters:,} parameters), config {args.config} {' '.join(args.set)} "
+    name = "feature tracks (no network)" if args.source == "classical" else f"network {args.size}"
+    print(f"{name}, config {args.config} {' '.join(args.set)} "
           f"({config.patches_per_frame} patches, windows {config.patch_lifetime}/{config.removal_window}/"
           f"{config.optimization_window}), {args.threads} threads, device {device}, "
           f"correlation kernel {args.correlation}")
@@ -163,6 +173,11 @@ def main() -> None:
           f"{tracker.graph.n} (capacity {config.capacity}); keyframes {s.keyframes} of {s.frames} frames")
     print(f"RSS: after 200 grids {rss_200:.0f} MB, at the end {rss_mb():.0f} MB, "
           f"peak {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MB")
+    if args.source == "classical":
+        return
+    cost = network_cost(model, HEIGHT, WIDTH)
+    macs = cost.macs_per_frame(int(mean_edges))
+    print(f"network parameters {cost.parameters:,}")
     flops = 2 * macs / steady.mean()
     print(f"network MACs per grid: {macs / 1e9:.3f} G (patchify {cost.macs_per_grid / 1e9:.3f} G + {mean_edges:.0f} "
           f"edges x {cost.macs_per_edge / 1e3:.0f} k); {flops / 1e9:.2f} GFLOP/s = {100 * flops / (peak * 1e9):.1f} % "

@@ -3,8 +3,9 @@
 :func:`track_file` is what ``eventvo run`` does before writing its outputs. Windows are, in this
 order of precedence: ``window_events`` events each, ``window_ms`` back-to-back, the input's image
 timestamps (``[t_img, t_img + scale * mean interval)``, as the paper's loaders), else the
-config's ``window_events_per_px`` events per sensor pixel when it is set (at most a
-``min_windows``-th of the recording's events), else the config's ``window_ms``. Voxel grids
+config's ``window_events_per_px`` events per sensor pixel when it is set (but at least
+``window_ms`` at the mean event rate, and at most a ``min_windows``-th of the recording's
+events), else the config's ``window_ms``. Voxel grids
 are made one window at a time, so memory does not grow with
 the number of windows.
 """
@@ -101,7 +102,10 @@ def make_windows(recording: Recording, config: VOConfig, window_ms: float | None
         windows = from_timestamps(ev, stamps, duration, "after")
         described = f"{duration / 1e3:.3g} ms after each of {len(stamps)} image timestamps"
     elif window_ms is None and config.window_events_per_px > 0:
-        n = max(1, int(round(config.window_events_per_px * ev.width * ev.height)))
+        n = int(round(config.window_events_per_px * ev.width * ev.height))
+        # at the recording's mean event rate, no window shorter than window_ms
+        span_us = max(int(ev.t[-1]) - int(ev.t[0]), 1)
+        n = max(1, n, int(len(ev) * config.window_ms * 1000 / span_us))
         if config.min_windows:
             n = max(1, min(n, len(ev) // config.min_windows))
         windows, described = fixed_count(ev, n), f"{n} events each (from the sensor size and the event count)"

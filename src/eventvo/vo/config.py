@@ -64,8 +64,8 @@ class VOConfig:
         max_step: an update diverged when BA moves a camera of its window further than this from
             the previous frame, in units of the median depth of the window's patches.
         crop_346: crop one column on each side of 346-pixel-wide sensors (as the paper does).
-        window_ms: window length for inputs without image timestamps, ms (unless
-            ``window_events_per_px`` is set).
+        window_ms: window length for inputs without image timestamps, ms; with
+            ``window_events_per_px``, the shortest window at the recording's mean event rate.
         window_events_per_px: when > 0, inputs without image timestamps are cut into windows of
             this many events per sensor pixel instead (the window then follows the event rate:
             short when the scene moves fast, long when it moves slowly).
@@ -177,8 +177,8 @@ _PAPER = VOConfig()
 #: patch lifetime 8, removal window 10, optimisation window 8: a few thousand edges per update
 #: instead of ~40,000, and still tolerant of the flow errors a network makes; see docs/design.md,
 #: "VO engine"); ``classical``: the setting of the feature-track front-end that needs no weights
-#: (:class:`~eventvo.vo.klt.KLTSource`): windows of 0.1 events per pixel (at least 30 per
-#: recording), keyframes kept from 2 px of flow, a motion probe of 0.25 px (a
+#: (:class:`~eventvo.vo.klt.KLTSource`): windows of 0.2 events per pixel (at least 10 ms at the
+#: mean event rate, at least 30 per recording), keyframes kept from 2 px of flow, a motion probe of 0.25 px (a
 #: short clip of slow motion must still collect its initial frames).
 PRESETS: dict[str, VOConfig] = {
     "paper": _PAPER,
@@ -201,7 +201,8 @@ PRESETS: dict[str, VOConfig] = {
         patch_lifetime=10,
         keyframe_threshold=2.0,
         motion_probe_px=0.25,
-        window_events_per_px=0.1,
+        window_events_per_px=0.2,
+        window_ms=10.0,
         min_windows=30,
     ),
 }
