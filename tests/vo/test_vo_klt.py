@@ -10,10 +10,13 @@ import pytest
 import torch
 
 from eventvo.errors import TrackingError
+from eventvo.eval import evaluate
 from eventvo.events.calibration import Calibration
 from eventvo.vo import KLTConfig, KLTSource, Tracker, VOConfig, track_file
 from eventvo.vo.klt import event_image, spread_selection
 from eventvo.vo.sources import Edges
+
+from vo_fixtures import rendered_sequence
 
 SLIDER = Path(__file__).resolve().parents[3] / "shared" / "data" / "ecd_slider_depth_first50k"
 
@@ -97,6 +100,19 @@ def test_tracks_follow_a_known_sub_pixel_translation():
         assert ok.float().mean() >= 0.75
         want = torch.tensor((b - a) * shift / 4.0, dtype=torch.float32)
         assert (delta[ok] - want).abs().max() < 0.03  # px at 1/4 resolution (0.12 px at full resolution)
+
+
+def test_tracks_a_short_rendered_sequence_better_than_standing_still():
+    # 2 s of slow hand-held motion at 120x90, a grid per 20 ms; measured: ATE 0.65x the identity
+    # baseline's (the front-end's translation is rough; its bound here is beating no motion clearly)
+    seq = rendered_sequence("slow_handheld", 2.0, 120, 90, seed=1, interval_us=20_000)
+    tracker = Tracker(KLTSource(), seq.calib, VOConfig.preset("classical"))
+    for stamp, voxel in zip(seq.stamps, seq.voxels):
+        tracker.track(int(stamp), voxel)
+    traj = tracker.finish()
+    assert tracker.stats.initialized and not tracker.stats.lost and np.isfinite(traj.poses).all()
+    m = evaluate(traj, seq.groundtruth).metrics
+    assert m.ate_rmse_m < 0.85 * m.identity_ate_m
 
 
 def test_a_sensor_smaller_than_the_tracking_window_is_a_clear_error():

@@ -280,10 +280,13 @@ class KLTSource(UpdateSource):
     def update(self, hidden: Tensor, coords: Tensor, edges: Edges) -> tuple[Tensor, Tensor, Tensor]:
         cfg = self.config
         src = edges.src_slot.cpu().numpy()
+        src_grid = self._slot_grid[src]
         dst_grid = self._slot_grid[edges.dst_slot.cpu().numpy()]
         track = self._slot_tracks[src, edges.patch.cpu().numpy()]
         rows = np.where(track >= 0, track, 0) % self._rows
-        known = (track >= 0) & (self._id[rows] == track) & (dst_grid >= 0) & (self._grid - dst_grid < cfg.memory)
+        # both grids must still be in the ring (their columns not yet reused)
+        recent = (np.minimum(src_grid, dst_grid) >= 0) & (self._grid - np.minimum(src_grid, dst_grid) < cfg.memory)
+        known = (track >= 0) & (self._id[rows] == track) & recent
         col = np.where(known, dst_grid, 0) % cfg.memory
         target = self._pos[rows, col].astype(np.float64) / 4.0
         valid = known & np.isfinite(target).all(axis=1)
@@ -291,7 +294,7 @@ class KLTSource(UpdateSource):
         current = coords[:, c, c].double().cpu().numpy()
         delta = np.where(valid[:, None], target - current, 0.0)
         # the forward-backward error accumulated along the chain between the two grids
-        fb = self._chain_error(rows, self._slot_grid[src], dst_grid, valid)
+        fb = self._chain_error(rows, src_grid, dst_grid, valid)
         weight = np.where(valid, 1.0 / (1.0 + (fb / cfg.fb_sigma) ** 2), 0.0)
         # Cauchy weights on the revision: called before every BA step, this is iteratively
         # reweighted least squares, so a drifted track stops pulling once the others agree
