@@ -8,8 +8,10 @@ Every ``*.h5`` file and every folder with an ``events.txt`` under the given fold
 with :func:`eventvo.vo.track_file` exactly as the plain ``eventvo run FILE`` does (the
 :class:`~eventvo.vo.klt.KLTSource` front-end, the ``classical`` preset, the default windows), and
 compared with its ground truth (Sim(3) alignment). Reported per recording: ATE as % of the path,
-ATE over the identity baseline's ATE, R_rmse, the failure verdict, grids and grids/s; then the
-median ATE % of path. ``--blackout S`` removes the events of [S, S + 0.6) s after the
+ATE over the identity baseline's ATE, R_rmse (after the Sim(3) alignment), the rotation drift
+(RMS angle between estimated and true rotation relative to the first pose, no alignment: the
+measure for the rotation preset), the failure verdict, grids and grids/s; then the median ATE %
+of path. ``--blackout S`` removes the events of [S, S + 0.6) s after the
 recording's start (a sensor blackout) before tracking, and also reports whether every pose is finite.
 """
 
@@ -26,7 +28,24 @@ import torch
 from eventvo.eval import evaluate
 from eventvo.events import EventArray
 from eventvo.events.formats import open_recording
+from eventvo.transforms import quat_to_matrix
+from eventvo.trajectory import Trajectory
 from eventvo.vo import default_source, load_vo_config, track_file
+
+
+def rotation_drift_deg(est: Trajectory, gt: Trajectory) -> float:
+    """RMS angle (deg) between the estimated and the true rotation relative to the first pose:
+    the rotation error with no alignment fitted to positions (which is undetermined when the
+    camera barely translates, as in the rotation preset)."""
+    inside = (est.t >= gt.t[0]) & (est.t <= gt.t[-1])
+    t = est.t[inside]
+    r_est = quat_to_matrix(est.poses[inside, 3:])
+    r_gt = quat_to_matrix(gt.interpolate(t)[:, 3:])
+    rel_est = np.einsum("ba,nbc->nac", r_est[0], r_est)
+    rel_gt = np.einsum("ba,nbc->nac", r_gt[0], r_gt)
+    diff = np.einsum("nba,nbc->nac", rel_gt, rel_est)
+    cos = np.clip((np.trace(diff, axis1=1, axis2=2) - 1) / 2, -1.0, 1.0)
+    return float(np.degrees(np.sqrt(np.mean(np.arccos(cos) ** 2))))
 
 
 def recordings(folders: list[Path]) -> list[Path]:
@@ -58,8 +77,8 @@ def main() -> None:
                         help="remove the events of [S, S + 0.6) s after the start before tracking")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    print("| recording | ATE [% path] | ATE / identity | R_rmse [deg] | failed | grids | grids/s |")
-    print("|---|---:|---:|---:|---|---:|---:|")
+    print("| recording | ATE [% path] | ATE / identity | R_rmse [deg] | R drift [deg] | failed | grids | grids/s |")
+    print("|---|---:|---:|---:|---:|---|---:|---:|")
     ates = []
     for path in recordings(args.folders):
         source, name = default_source()
@@ -77,7 +96,9 @@ def main() -> None:
         if m.ate_path_pct is not None:
             ates.append(m.ate_path_pct)
         finite = "" if args.blackout is None else f" all poses finite: {bool(np.isfinite(result.trajectory.poses).all())} |"
-        print(f"| {path.stem if path.is_file() else path.name} | {ate} | {ratio} | {rot} | {'yes' if m.failed else 'no'} | "
+        drift = rotation_drift_deg(result.trajectory, result.recording.groundtruth)
+        print(f"| {path.stem if path.is_file() else path.name} | {ate} | {ratio} | {rot} | {drift:.2f} | "
+              f"{'yes' if m.failed else 'no'} | "
               f"{result.stats.grids} | {result.stats.grids / wall:.1f} |{finite}", flush=True)
     if ates:
         print(f"\nmedian ATE {float(np.median(ates)):.2f} % of path over {len(ates)} recordings")
