@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import yaml
 
-from eventvo.cli import main
+from eventvo.cli import EXIT_OK, EXIT_TRACKING_FAILED, main
 from eventvo.config import save_yaml
 from eventvo.events import read_events, write_txt
 from eventvo.model import save_checkpoint
@@ -39,34 +39,41 @@ def outputs(folder):
     return sorted(p.name for p in folder.iterdir())
 
 
+def ran(code, text):
+    """A run that wrote its outputs: status 0, or 3 exactly when its evaluation failed (the random
+    network of these tests tracks badly; the outputs are what is checked)."""
+    return code == (3 if "result     FAILED" in text else 0)
+
+
 def test_run_writes_a_tum_trajectory_plot_and_cloud(files, tmp_path, capsys):
     seq, weights, config = files
     out, plot, ply = tmp_path / "traj.txt", tmp_path / "traj.png", tmp_path / "map.ply"
     code = main(["run", str(seq), "--weights", str(weights), "--config", str(config), "--out", str(out),
                  "--plot", str(plot), "--ply", str(ply), "--quiet", "--seed", "3"])
-    assert code == 0
+    text = capsys.readouterr().out
+    assert ran(code, text)
     traj = read_tum(out)
     events = read_events(seq)
     assert len(traj) == int(np.ceil((events.t_end - events.t_start + 1) / 40_000))  # one pose per 40 ms window
     assert np.isfinite(traj.poses).all()
     assert plot.stat().st_size > 1000 and ply.read_bytes().startswith(b"ply\n")
-    text = capsys.readouterr().out
     for word in ("grids", "keyframes", "wall time", "grids/s", "ATE", "MPE"):
         assert word in text
     # seconds in the file, µs precision, camera-to-world
     assert out.read_text().splitlines()[1].split()[0].count(".") == 1
     again = tmp_path / "again.txt"
     assert main(["run", str(seq), "--weights", str(weights), "--config", str(config), "--out", str(again),
-                 "--quiet", "--seed", "3"]) == 0
+                 "--quiet", "--seed", "3"]) == code
     assert again.read_text() == out.read_text()  # same seed, same trajectory
 
 
-def test_run_default_output_and_window_options(files, tmp_path):
+def test_run_default_output_and_window_options(files, tmp_path, capsys):
     seq, weights, config = files
     local = tmp_path / "seq.h5"
     local.write_bytes(seq.read_bytes())
-    assert main(["run", str(local), "--weights", str(weights), "--config", str(config), "--quiet",
-                 "--window-events", "4000"]) == 0
+    code = main(["run", str(local), "--weights", str(weights), "--config", str(config), "--quiet",
+                 "--window-events", "4000"])
+    assert ran(code, capsys.readouterr().out)
     traj = read_tum(tmp_path / "seq_traj.txt")
     assert len(traj) == int(np.ceil(len(read_events(seq)) / 4000))
 
@@ -113,7 +120,8 @@ def test_run_and_demo_without_weights_use_the_feature_tracks(files, tmp_path, ca
     seq, _, _ = files
     monkeypatch.setattr(export_module, "BUNDLED_WEIGHTS", tmp_path / "weights" / "compact.pt")
     out = tmp_path / "t.txt"
-    assert main(["run", str(seq), "--quiet", "--out", str(out)]) == 0
+    # the exit code also says whether the ground truth judged the run a failure (a rough front-end)
+    assert main(["run", str(seq), "--quiet", "--out", str(out)]) in (EXIT_OK, EXIT_TRACKING_FAILED)
     text = capsys.readouterr().out
     assert "front-end  feature tracks" in text and "no trained weights" in text
     assert "events each" in text  # no image timestamps: windows from the event count
@@ -123,7 +131,7 @@ def test_run_and_demo_without_weights_use_the_feature_tracks(files, tmp_path, ca
     cached = demo_module.demo_path(TINY_SIM)
     cached.parent.mkdir(parents=True)
     cached.write_bytes(seq.read_bytes())
-    assert main(["demo", "--quiet", "--out", str(tmp_path / "demo")]) == 0
+    assert main(["demo", "--quiet", "--out", str(tmp_path / "demo")]) in (EXIT_OK, EXIT_TRACKING_FAILED)
     assert "front-end   feature tracks" in capsys.readouterr().out
 
 
@@ -135,9 +143,11 @@ def test_demo_tracks_the_cached_sequence(files, tmp_path, capsys, monkeypatch):
     cached.parent.mkdir()
     cached.write_bytes(seq.read_bytes())  # as if simulated by an earlier demo
     out = tmp_path / "demo"
-    assert main(["demo", "--weights", str(weights), "--config", str(config), "--out", str(out), "--quiet"]) == 0
+    code = main(["demo", "--weights", str(weights), "--config", str(config), "--out", str(out), "--quiet"])
+    text = capsys.readouterr().out
+    assert ran(code, text)
     assert outputs(out) == ["groundtruth.txt", "trajectory.png", "trajectory.txt"]
-    assert "ATE" in capsys.readouterr().out
+    assert "ATE" in text
     assert len(read_tum(out / "trajectory.txt")) == 15  # 0.6 s in 40 ms windows
     assert list(cached.parent.iterdir()) == [cached]
 
@@ -171,3 +181,83 @@ def test_demo_with_ground_truth_flow_needs_no_weights(files, tmp_path, capsys, m
     mpe = float(text.split("MPE")[1].split("%/m")[0])
     assert mpe < 2.0
     assert outputs(out) == ["groundtruth.txt", "trajectory.png", "trajectory.txt"]
+
+
+def test_tracking_that_never_initialises_exits_3_and_names_the_setting(files, tmp_path, capsys):
+    seq, weights, config = files
+    out = tmp_path / "t.txt"
+    code = main(["run", str(seq), "--weights", str(weights), "--config", str(config), "--out", str(out), "--quiet",
+                 "--set", "motion_probe_px=1000"])
+    text = capsys.readouterr().out
+    assert code == 3 and out.is_file()  # ran, wrote its outputs, and failed
+    assert "never initialised" in text and "14 of 15 grids moved less than motion_probe_px=1000" in text
+    assert "--set motion_probe_px=250" in text
+    # 0.6 s in 200 ms windows: fewer windows than the frames needed to start
+    code = main(["run", str(seq), "--weights", str(weights), "--config", str(config), "--out", str(out), "--quiet",
+                 "--window-ms", "200"])
+    text = capsys.readouterr().out
+    assert code == 3 and "the 3 windows (back-to-back 200 ms) are fewer than the init_frames=" in text
+    assert "use shorter windows (--window-ms " in text
+
+
+def test_options_are_rejected_before_any_work(files, tmp_path, capsys, monkeypatch):
+    import eventvo.cli as cli
+
+    def no_work(*args, **kwargs):
+        raise AssertionError("work started before the options were checked")
+
+    monkeypatch.setattr(cli, "_tracking_setup", no_work)
+    monkeypatch.setattr(cli, "_open_input", no_work)
+    seq, weights, config = files
+    out = tmp_path / "t.txt"
+    base = [str(seq), "--weights", str(weights), "--config", str(config), "--out", str(out), "--quiet"]
+    garbage = tmp_path / "garbage.txt"
+    garbage.write_text("this is not a calibration\n")
+    binary = tmp_path / "binary.txt"
+    binary.write_bytes(np.random.default_rng(0).integers(0, 256, 2000, dtype=np.uint8).tobytes())
+    expect_error(capsys, ["run", *base, "--intrinsics", "1,2,3"], "--intrinsics", "four numbers")
+    expect_error(capsys, ["run", *base, "--calib", str(garbage)], "garbage.txt", "calib.txt")
+    expect_error(capsys, ["run", *base, "--calib", str(binary)], "binary.txt", "not a text file")
+    expect_error(capsys, ["run", *base, "--window-ms", "-5"], "--window-ms", "positive")
+    expect_error(capsys, ["run", *base, "--set", "patch_lifetime=0"], "--set", "patch_lifetime")
+    with pytest.raises(SystemExit) as exc:  # a usage error, from the parser
+        main(["run", *base, "--set", "no_such_setting=1"])
+    assert exc.value.code == 2 and "unknown VO setting" in capsys.readouterr().err
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("content", [b"hello world\n", bytes(np.random.default_rng(1).integers(0, 256, 3000,
+                                                                                               dtype=np.uint8))])
+def test_a_file_that_is_no_checkpoint_is_said_so_briefly(files, tmp_path, capsys, content):
+    seq, _, config = files
+    junk = tmp_path / "junk.txt"
+    junk.write_bytes(content)
+    expect_error(capsys, ["run", str(seq), "--weights", str(junk), "--config", str(config), "--quiet",
+                          "--out", str(tmp_path / "t.txt")], "junk.txt", "not a PyTorch checkpoint")
+
+
+def test_far_points_are_left_out_of_the_cloud():
+    rng = np.random.default_rng(0)
+    cloud = rng.normal(size=(200, 3))
+    far = np.array([[1000.0, 0, 0], [0, -900.0, 5], [3, 4, 1200.0]])
+    kept = export_module.drop_far_points(np.r_[cloud, far])
+    np.testing.assert_array_equal(kept, cloud)
+
+
+def test_no_poses_past_the_last_event(files, tmp_path, capsys):
+    """An ECD folder whose events.txt was cut (a slice) while images.txt runs on: poses only for the
+    image windows that hold events."""
+    _, weights, config = files
+    folder = simulate_sequence(dataclasses.replace(TINY_SIM, format="ecd"), tmp_path)
+    lines = (folder / "events.txt").read_text().splitlines()
+    cut = [ln for ln in lines if float(ln.split()[0]) < 0.3]
+    (folder / "events.txt").write_text("\n".join(cut) + "\n")
+    t_last = float(cut[-1].split()[0])
+    out = tmp_path / "t.txt"
+    code = main(["run", str(folder), "--weights", str(weights), "--config", str(config), "--out", str(out), "--quiet"])
+    text = capsys.readouterr().out
+    assert ran(code, text) and "windows without events left out" in text
+    stamps = read_tum(out).t / 1e6
+    image_t = np.array([float(ln.split()[0]) for ln in (folder / "images.txt").read_text().splitlines()])
+    assert image_t[-1] > 0.5 and stamps.max() <= t_last + np.diff(image_t).mean()
+    assert len(stamps) == np.count_nonzero(image_t <= t_last)
