@@ -1,8 +1,8 @@
 """The default front-end (no trained weights) on recordings with ground truth, as ``eventvo run`` tracks them.
 
-    python benchmarks/bench_frontend.py /work/data/heldout
-    python benchmarks/bench_frontend.py /work/data/heldout --config classical --window-ms 50
-    python benchmarks/bench_frontend.py /work/data/heldout/slow_handheld_009000.h5 --blackout 2.5
+    python benchmarks/bench_frontend.py data/heldout data/heldout/distorted
+    python benchmarks/bench_frontend.py data/val --config classical --window-ms 50
+    python benchmarks/bench_frontend.py data/heldout/fast_handheld_009000.h5 --blackout 2.5
 
 Every ``*.h5`` file and every folder with an ``events.txt`` under the given folder(s) is tracked
 with :func:`eventvo.vo.track_file` exactly as the plain ``eventvo run FILE`` does (the

@@ -44,7 +44,7 @@ def test_event_image_matches_a_brute_force_computation():
 
 
 def brute_spread(points, age, count, size, cells, tiebreak):
-    """Round robin over cells in cell order... taken per round in random order, as specified."""
+    """Queues per cell (oldest first, ties by key); round r takes the r-th of every queue, ordered by key."""
     rows, cols = cells
     cell = [min(int(p[1] * rows / size[0]), rows - 1) * cols + min(int(p[0] * cols / size[1]), cols - 1) for p in points]
     queues = {}

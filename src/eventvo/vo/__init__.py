@@ -5,7 +5,9 @@
 - :class:`VOConfig` / :data:`PRESETS` / :func:`load_vo_config`: settings (``paper``, per dataset,
   ``cpu-fast``).
 - :class:`UpdateSource`: where patches and flow revisions come from; :class:`NetworkSource` (the
-  network) and :class:`OracleSource` (ground-truth flow, for checking the back-end).
+  network), :class:`KLTSource` (feature tracks on event images, no trained weights: the default
+  of ``eventvo run``, :func:`default_source`) and :class:`OracleSource` (ground-truth flow, for
+  checking the back-end).
 - :func:`track_file`: a whole recording (calibration, undistortion, windows, voxel grids).
 - :class:`PatchGraph`, :class:`PoseHistory`: the bookkeeping behind the tracker.
 """
