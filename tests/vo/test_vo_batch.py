@@ -71,6 +71,9 @@ def test_window_precedence():
     assert np.all(w.t_end - w.t_start == 20_000)  # half windows
     w, _ = make_windows(recording(stamps=stamps), cfg, window_ms=10)
     assert len(w) == 30  # an explicit option wins over the image stamps
+    classical = VOConfig.preset("classical")
+    w, text = make_windows(recording(stamps=stamps), classical)  # event-count windows win over the stamps
+    assert "events each" in text and len(w) >= classical.min_windows and len(set(w.counts[:-1])) == 1
     with pytest.raises(ConfigError):
         make_windows(rec, cfg, window_ms=0)
 

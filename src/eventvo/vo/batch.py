@@ -1,13 +1,13 @@
 """Tracking a whole recording: calibration, undistortion, windows, voxel grids, tracker.
 
 :func:`track_file` is what ``eventvo run`` does before writing its outputs. Windows are, in this
-order of precedence: ``window_events`` events each, ``window_ms`` back-to-back, the input's image
-timestamps (``[t_img, t_img + scale * mean interval)``, as the paper's loaders), else the
-config's ``window_events_per_px`` events per sensor pixel when it is set (but at least
-``window_ms`` at the mean event rate, and at most a ``min_windows``-th of the recording's
-events), else the config's ``window_ms``. Voxel grids
-are made one window at a time, so memory does not grow with
-the number of windows.
+order of precedence: ``window_events`` events each, ``window_ms`` back-to-back, the config's
+``window_events_per_px`` events per sensor pixel when it is set (but at least the config's
+``window_ms`` at the mean event rate, and at most a ``min_windows``-th of the recording's events:
+the feature-track front-end's windows, which follow the motion rather than the camera's frame
+rate), the input's image timestamps (``[t_img, t_img + scale * mean interval)``, as the paper's
+loaders), else the config's ``window_ms``. Voxel grids are made one window at a time, so memory
+does not grow with the number of windows.
 """
 
 from __future__ import annotations
@@ -129,10 +129,6 @@ def make_windows(recording: Recording, config: VOConfig, window_ms: float | None
     stamps = recording.image_timestamps
     if window_events is not None:
         windows, described = fixed_count(ev, int(window_events)), f"{window_events} events each"
-    elif window_ms is None and stamps is not None and len(stamps) >= 2:
-        duration = config.window_scale * float(np.diff(np.asarray(stamps, np.int64)).mean())
-        windows = from_timestamps(ev, stamps, duration, "after")
-        described = f"{duration / 1e3:.3g} ms after each of {len(stamps)} image timestamps"
     elif window_ms is None and config.window_events_per_px > 0:
         n = int(round(config.window_events_per_px * ev.width * ev.height))
         # at the recording's mean event rate, no window shorter than window_ms
@@ -141,6 +137,10 @@ def make_windows(recording: Recording, config: VOConfig, window_ms: float | None
         if config.min_windows:
             n = max(1, min(n, len(ev) // config.min_windows))
         windows, described = fixed_count(ev, n), f"{n} events each (from the sensor size and the event count)"
+    elif window_ms is None and stamps is not None and len(stamps) >= 2:
+        duration = config.window_scale * float(np.diff(np.asarray(stamps, np.int64)).mean())
+        windows = from_timestamps(ev, stamps, duration, "after")
+        described = f"{duration / 1e3:.3g} ms after each of {len(stamps)} image timestamps"
     else:
         ms = config.window_ms if window_ms is None else float(window_ms)
         if not ms > 0:

@@ -67,9 +67,9 @@ class VOConfig:
         crop_346: crop one column on each side of 346-pixel-wide sensors (as the paper does).
         window_ms: window length for inputs without image timestamps, ms; with
             ``window_events_per_px``, the shortest window at the recording's mean event rate.
-        window_events_per_px: when > 0, inputs without image timestamps are cut into windows of
-            this many events per sensor pixel instead (the window then follows the event rate:
-            short when the scene moves fast, long when it moves slowly).
+        window_events_per_px: when > 0, recordings are cut into windows of this many events per
+            sensor pixel, whether or not they have image timestamps (the window then follows the
+            event rate: short when the scene moves fast, long when it moves slowly).
         min_windows: with ``window_events_per_px``, windows are made smaller if needed so that a
             short recording still gives at least this many (0: no minimum).
         window_scale: windows anchored at image timestamps last this fraction of the mean image
