@@ -432,16 +432,17 @@ def _cmd_train(args: argparse.Namespace) -> int:
 def _add_network_options(p: argparse.ArgumentParser, config_help: str) -> None:
     """``--weights``, ``--config`` and ``--device``, as :func:`_tracking_setup` reads them."""
     p.add_argument("--weights", metavar="CKPT",
-                   help="network checkpoint: an eventvo checkpoint or the official DEVO file (default: the bundled "
-                        "compact network)")
+                   help="network checkpoint: an eventvo checkpoint or the official DEVO file (default for run and "
+                        "demo: feature tracks that need no trained weights; for benchmark: the bundled network)")
     p.add_argument("--config", metavar="SPEC", help=config_help)
     p.add_argument("--device", default="auto", help="auto (default: CUDA when available), cpu, cuda, cuda:K")
 
 
 def _add_tracking_options(p: argparse.ArgumentParser) -> None:
     """Options shared by ``run`` and ``demo``: the network, the tracker settings, where to run."""
-    _add_network_options(p, "VO settings: a preset (paper, rpg, mvsec, uzh-fpv, eds, cpu-fast) or a YAML file "
-                            "(default: cpu-fast for the compact network, paper for the paper's)")
+    _add_network_options(p, "VO settings: a preset (paper, rpg, mvsec, uzh-fpv, eds, cpu-fast, classical) or a YAML file "
+                            "(default: classical for the feature-track front-end, cpu-fast for the compact network, paper for "
+                            "the paper's)")
     p.add_argument("--set", dest="settings", type=_setting, action="append", default=[], metavar="KEY=VALUE",
                    help="override one VO setting of --config (repeatable), e.g. --set motion_probe_px=0.5 "
                         "--set patches_per_frame=16")
@@ -498,16 +499,18 @@ def _check_out_folder(path) -> None:
         raise ConfigError(f"{path}: the folder {folder} does not exist")
 
 
-def _tracking_setup(args: argparse.Namespace, need_model: bool = True):
-    """(network, VO config, device) from the options of :func:`_add_tracking_options`.
+def _tracking_setup(args: argparse.Namespace, need_model: bool = True, feature_tracks: bool = False):
+    """(network or update source, VO config, device) from the options of :func:`_add_tracking_options`.
 
     With ``need_model`` False no network is loaded (None) and the config defaults to cpu-fast.
+    With ``feature_tracks`` and no ``--weights``, the front-end is the one that needs no trained
+    weights (:func:`eventvo.vo.default_source`) and the config defaults to its preset.
     """
     import torch
 
     from .device import resolve_device
     from .errors import ConfigError
-    from .vo import VOConfig, default_config_name, load_model, load_vo_config
+    from .vo import VOConfig, default_config_name, default_source, load_model, load_vo_config
 
     device = resolve_device(args.device, "--device")
     if args.threads < 1:
@@ -516,9 +519,21 @@ def _tracking_setup(args: argparse.Namespace, need_model: bool = True):
     settings = getattr(args, "settings", ())
     if not need_model:
         return None, _with_settings(load_vo_config(args.config or "cpu-fast"), settings), device
+    if feature_tracks and args.weights is None:
+        source, preset = default_source()
+        return source, _with_settings(load_vo_config(args.config or preset), settings), device
     model, _ = load_model(args.weights, device)
     config = load_vo_config(args.config) if args.config else VOConfig.preset(default_config_name(model))
     return model, _with_settings(config, settings), device
+
+
+def _front_end(model) -> str:
+    """One line naming the front-end that tracks."""
+    from .vo import KLTSource
+
+    if isinstance(model, KLTSource):
+        return "feature tracks (Lucas-Kanade on event images; no trained weights). --weights CKPT uses a DEVO network"
+    return f"DEVO network ({type(model).__name__}, {sum(p.numel() for p in model.parameters()):,} parameters)"
 
 
 def _track_with_ground_truth_flow(path, config, device, seed: int):
@@ -666,9 +681,10 @@ def _cmd_run(args: argparse.Namespace) -> int:
     check_window_options(args.window_ms, args.window_events)
     check_camera_options(args.calib, args.intrinsics, args.camera)
     _with_settings(VOConfig(), args.settings)
-    model, config, device = _tracking_setup(args)
+    model, config, device = _tracking_setup(args, feature_tracks=True)
     recording = _open_input(args)
     note_kernel_compilation()
+    print(f"front-end  {_front_end(model)}", flush=True)
     result = _track_with_progress(
         recording, model, config, device, args.seed, args.quiet, calib=args.calib,
         intrinsics=args.intrinsics, camera=args.camera, window_ms=args.window_ms, window_events=args.window_events,
@@ -681,12 +697,12 @@ def _add_demo(p: argparse.ArgumentParser) -> None:
     p.add_argument("--out", default="eventvo-demo", metavar="DIR", help="output folder (default ./eventvo-demo)")
     p.add_argument("--refresh", action="store_true", help="simulate the demo sequence again instead of using the cache")
     p.add_argument("--ground-truth-flow", action="store_true",
-                   help="track with the simulator's exact flow (weights 1) instead of the network: a check of the "
+                   help="track with the simulator's exact flow (weights 1) instead of the front-end: a check of the "
                         "patch graph, bundle adjustment and keyframing that involves no learning")
     _add_tracking_options(p)
 
 
-@_command("demo", "simulate (once, cached) a short sequence, track it with the bundled network, print the metrics")
+@_command("demo", "simulate (once, cached) a short sequence, track it (feature tracks, or --weights), print the metrics")
 def _cmd_demo(args: argparse.Namespace) -> int:
     from pathlib import Path
 
@@ -697,7 +713,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     out = Path(args.out)
     if out.exists() and not out.is_dir():
         raise InputError(out, "exists and is not a folder")
-    model, config, device = _tracking_setup(args, need_model=not args.ground_truth_flow)
+    model, config, device = _tracking_setup(args, need_model=not args.ground_truth_flow, feature_tracks=True)
     note_kernel_compilation()
     seq = DEMO_SEQUENCE
     if args.refresh or not demo_path(seq).is_file():
@@ -713,6 +729,7 @@ def _cmd_demo(args: argparse.Namespace) -> int:
         result = _track_with_ground_truth_flow(path, config, device, args.seed)
         print("source      ground-truth flow (no network: this checks the geometric back-end only)")
     else:
+        print(f"front-end   {_front_end(model)}", flush=True)
         result = _track_with_progress(path, model, config, device, args.seed, args.quiet)
     from .trajectory import write_tum
 

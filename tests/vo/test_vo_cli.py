@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import yaml
 
-from eventvo.cli import main
+from eventvo.cli import EXIT_OK, EXIT_TRACKING_FAILED, main
 from eventvo.config import save_yaml
 from eventvo.events import read_events, write_txt
 from eventvo.model import save_checkpoint
@@ -117,15 +117,23 @@ def test_bad_inputs_give_one_line_errors_and_no_output(files, tmp_path, capsys):
     assert outputs(tmp_path) == sorted(["bad.yaml", "corrupt.h5", "events.txt", "junk.pt", "sparse.txt"])
 
 
-def test_missing_bundled_weights_is_a_clear_error(files, tmp_path, capsys, monkeypatch):
-    seq, _, config = files
+def test_run_and_demo_without_weights_use_the_feature_tracks(files, tmp_path, capsys, monkeypatch):
+    seq, _, _ = files
     monkeypatch.setattr(weights_module, "BUNDLED_WEIGHTS", tmp_path / "weights" / "compact.pt")
-    expect_error(capsys, ["run", str(seq), "--quiet", "--out", str(tmp_path / "t.txt")], "no trained weights are bundled",
-                 "--weights")
+    out = tmp_path / "t.txt"
+    # the exit code also says whether the ground truth judged the run a failure (a rough front-end)
+    assert main(["run", str(seq), "--quiet", "--out", str(out)]) in (EXIT_OK, EXIT_TRACKING_FAILED)
+    text = capsys.readouterr().out
+    assert "front-end  feature tracks" in text and "no trained weights" in text
+    assert "events each" in text  # no image timestamps: windows from the event count
+    assert len(read_tum(out)) >= VOConfig.preset("classical").min_windows
     monkeypatch.setenv("EVENTVO_CACHE", str(tmp_path / "cache"))
-    expect_error(capsys, ["demo", "--quiet", "--out", str(tmp_path / "demo")], "no trained weights are bundled")
-    assert not (tmp_path / "t.txt").exists() and not (tmp_path / "cache").exists()
-    assert not (tmp_path / "demo").exists()  # no empty output folder left behind
+    monkeypatch.setattr(demo_module, "DEMO_SEQUENCE", TINY_SIM)
+    cached = demo_module.demo_path(TINY_SIM)
+    cached.parent.mkdir(parents=True)
+    cached.write_bytes(seq.read_bytes())
+    assert main(["demo", "--quiet", "--out", str(tmp_path / "demo")]) in (EXIT_OK, EXIT_TRACKING_FAILED)
+    assert "front-end   feature tracks" in capsys.readouterr().out
 
 
 def test_demo_tracks_the_cached_sequence(files, tmp_path, capsys, monkeypatch):

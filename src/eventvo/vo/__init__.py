@@ -5,7 +5,9 @@
 - :class:`VOConfig` / :data:`PRESETS` / :func:`load_vo_config`: settings (``paper``, per dataset,
   ``cpu-fast``).
 - :class:`UpdateSource`: where patches and flow revisions come from; :class:`NetworkSource` (the
-  network) and :class:`OracleSource` (ground-truth flow, for checking the back-end).
+  network), :class:`KLTSource` (feature tracks on event images, no trained weights: the default
+  of ``eventvo run``, :func:`default_source`) and :class:`OracleSource` (ground-truth flow, for
+  checking the back-end).
 - :func:`track_file`: a whole recording (calibration, undistortion, windows, voxel grids).
 - :class:`PatchGraph`, :class:`PoseHistory`: the bookkeeping behind the tracker.
 """
@@ -25,6 +27,7 @@ from .output import drop_far_points, plot_trajectory, write_ply
 from .weights import BUNDLED_WEIGHTS, default_config_name, load_model
 from .graph import PatchGraph
 from .history import PoseHistory
+from .klt import KLTConfig, KLTSource, default_source
 from .motion import predict_pose, relative_pose
 from .sources import Edges, NetworkSource, OracleSource, UpdateSource
 from .tracker import STATUSES, PoseEstimate, Report, Tracker, TrackerStats, rectified_camera, undistorter_for
@@ -32,6 +35,8 @@ from .tracker import STATUSES, PoseEstimate, Report, Tracker, TrackerStats, rect
 __all__ = [
     "BUNDLED_WEIGHTS",
     "Edges",
+    "KLTConfig",
+    "KLTSource",
     "MOTION_MODELS",
     "NetworkSource",
     "OracleSource",
@@ -51,6 +56,7 @@ __all__ = [
     "check_camera_options",
     "check_window_options",
     "default_config_name",
+    "default_source",
     "load_model",
     "load_vo_config",
     "make_windows",

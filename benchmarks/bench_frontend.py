@@ -1,0 +1,108 @@
+"""The default front-end (no trained weights) on recordings with ground truth, as ``eventvo run`` tracks them.
+
+    python benchmarks/bench_frontend.py data/heldout data/heldout/distorted
+    python benchmarks/bench_frontend.py data/val --config classical --window-ms 50
+    python benchmarks/bench_frontend.py data/heldout/fast_handheld_009000.h5 --blackout 2.5
+
+Every ``*.h5`` file and every folder with an ``events.txt`` under the given folder(s) is tracked
+with :func:`eventvo.vo.track_file` exactly as the plain ``eventvo run FILE`` does (the
+:class:`~eventvo.vo.klt.KLTSource` front-end, the ``classical`` preset, the default windows), and
+compared with its ground truth (Sim(3) alignment). Reported per recording: ATE as % of the path,
+ATE over the identity baseline's ATE, R_rmse (after the Sim(3) alignment), the rotation drift
+(RMS angle between estimated and true rotation relative to the first pose, no alignment: the
+measure for the rotation preset), the failure verdict, grids and grids/s; then the median ATE %
+of path. ``--blackout S`` removes the events of [S, S + 0.6) s after the
+recording's start (a sensor blackout) before tracking, and also reports whether every pose is finite.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from eventvo.eval import evaluate
+from eventvo.events import EventArray
+from eventvo.events.formats import open_recording
+from eventvo.transforms import quat_to_matrix
+from eventvo.trajectory import Trajectory
+from eventvo.vo import default_source, load_vo_config, track_file
+
+
+def rotation_drift_deg(est: Trajectory, gt: Trajectory) -> float:
+    """RMS angle (deg) between the estimated and the true rotation relative to the first pose:
+    the rotation error with no alignment fitted to positions (which is undetermined when the
+    camera barely translates, as in the rotation preset)."""
+    inside = (est.t >= gt.t[0]) & (est.t <= gt.t[-1])
+    t = est.t[inside]
+    r_est = quat_to_matrix(est.poses[inside, 3:])
+    r_gt = quat_to_matrix(gt.interpolate(t)[:, 3:])
+    rel_est = np.einsum("ba,nbc->nac", r_est[0], r_est)
+    rel_gt = np.einsum("ba,nbc->nac", r_gt[0], r_gt)
+    diff = np.einsum("nba,nbc->nac", rel_gt, rel_est)
+    cos = np.clip((np.trace(diff, axis1=1, axis2=2) - 1) / 2, -1.0, 1.0)
+    return float(np.degrees(np.sqrt(np.mean(np.arccos(cos) ** 2))))
+
+
+def recordings(folders: list[Path]) -> list[Path]:
+    found: list[Path] = []
+    for folder in folders:
+        if folder.is_file():
+            found.append(folder)
+            continue
+        found += sorted(folder.glob("*.h5"))
+        found += sorted(p.parent for p in folder.glob("*/events.txt"))
+    return found
+
+
+def blackout(events: EventArray, start_s: float, length_s: float) -> EventArray:
+    """The events without those of [start, start + length) s after the first event."""
+    t0 = events.t_start + int(start_s * 1e6)
+    a, b = events.index_at(t0), events.index_at(t0 + int(length_s * 1e6))
+    return EventArray.concatenate([events.slice_index(0, a), events.slice_index(b, len(events))])
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("folders", type=Path, nargs="+", help="folders of recordings (or recordings)")
+    parser.add_argument("--config", default=None, help="VO preset or YAML (default: the front-end's, classical)")
+    parser.add_argument("--window-ms", type=float, default=None, help="back-to-back windows (default: eventvo run's)")
+    parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--blackout", type=float, default=None, metavar="S",
+                        help="remove the events of [S, S + 0.6) s after the start before tracking")
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    print("| recording | ATE [% path] | ATE / identity | R_rmse [deg] | R drift [deg] | failed | grids | grids/s |")
+    print("|---|---:|---:|---:|---:|---|---:|---:|")
+    ates = []
+    for path in recordings(args.folders):
+        source, name = default_source()
+        config = load_vo_config(args.config or name)
+        recording = open_recording(path)
+        if args.blackout is not None:
+            recording = dataclasses.replace(recording, events=blackout(recording.events, args.blackout, 0.6))
+        start = time.perf_counter()
+        result = track_file(recording, source, config, window_ms=args.window_ms, seed=args.seed)
+        wall = time.perf_counter() - start
+        m = evaluate(result.trajectory, result.recording.groundtruth, lost=result.stats.lost).metrics
+        ate = "--" if m.ate_path_pct is None else f"{m.ate_path_pct:.2f}"
+        ratio = "--" if not m.identity_ate_m or m.ate_rmse_m is None else f"{m.ate_rmse_m / m.identity_ate_m:.3f}"
+        rot = "--" if m.rot_rmse_deg is None else f"{m.rot_rmse_deg:.2f}"
+        if m.ate_path_pct is not None:
+            ates.append(m.ate_path_pct)
+        finite = "" if args.blackout is None else f" all poses finite: {bool(np.isfinite(result.trajectory.poses).all())} |"
+        drift = rotation_drift_deg(result.trajectory, result.recording.groundtruth)
+        print(f"| {path.stem if path.is_file() else path.name} | {ate} | {ratio} | {rot} | {drift:.2f} | "
+              f"{'yes' if m.failed else 'no'} | "
+              f"{result.stats.grids} | {result.stats.grids / wall:.1f} |{finite}", flush=True)
+    if ates:
+        print(f"\nmedian ATE {float(np.median(ates)):.2f} % of path over {len(ates)} recordings")
+
+
+if __name__ == "__main__":
+    main()
