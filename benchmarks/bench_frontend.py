@@ -28,7 +28,7 @@ import torch
 from eventvo.eval import evaluate
 from eventvo.events import EventArray
 from eventvo.events.formats import open_recording
-from eventvo.transforms import quat_to_matrix
+from eventvo.rigid import quat_to_matrix
 from eventvo.trajectory import Trajectory
 from eventvo.vo import default_source, load_vo_config, track_file
 
