@@ -28,7 +28,7 @@ from torch import Tensor
 
 from ..errors import ConfigError, TrackingError
 from ..model.encoders import feature_size
-from .sources import Edges, UpdateSource
+from .sources import Edges, UpdateSource, patch_grid
 
 #: No track (a patch that found no feature, or a track row that has been reused).
 NO_TRACK = -1
@@ -270,12 +270,7 @@ class KLTSource(UpdateSource):
         centres[len(pick) :] = [(self._bounds[1] - 1) / 2.0, (self._bounds[0] - 1) / 2.0]
         self._slot_grid[slot] = self._grid
         self._slot_tracks[slot] = tracks
-        r = self.patch_size // 2
-        steps = np.arange(-r, r + 1, dtype=np.float64)
-        px = np.broadcast_to(centres[:, 0, None, None] + steps[None, None, :], (m, 2 * r + 1, 2 * r + 1))
-        py = np.broadcast_to(centres[:, 1, None, None] + steps[None, :, None], px.shape)
-        patches = np.stack([px, py, np.ones_like(px)], axis=1).astype(np.float32)
-        return torch.from_numpy(patches).to(voxel.device)
+        return patch_grid(centres, self.patch_size, voxel.device)
 
     def update(self, hidden: Tensor, coords: Tensor, edges: Edges) -> tuple[Tensor, Tensor, Tensor]:
         cfg = self.config

@@ -52,6 +52,26 @@ class Edges(NamedTuple):
     patch: Tensor
 
 
+def patch_grid(centres: np.ndarray, patch_size: int, device: torch.device | str) -> Tensor:
+    """Patches of side P around given centres, as :meth:`UpdateSource.extract` returns them.
+
+    Args:
+        centres: (M, 2) patch centres x, y at feature resolution (1/4), px.
+        patch_size: side P of the patches.
+        device: where the patches go.
+
+    Returns:
+        (M, 3, P, P) float32: x, y of every patch pixel and inverse depth 1.
+    """
+    r = patch_size // 2
+    steps = np.arange(-r, r + 1, dtype=np.float64)
+    centres = np.asarray(centres, np.float64)
+    px = np.broadcast_to(centres[:, 0, None, None] + steps[None, None, :], (len(centres), 2 * r + 1, 2 * r + 1))
+    py = np.broadcast_to(centres[:, 1, None, None] + steps[None, :, None], px.shape)
+    patches = np.stack([px, py, np.ones_like(px)], axis=1).astype(np.float32)
+    return torch.from_numpy(patches).to(device)
+
+
 class UpdateSource(ABC):
     """Patches and flow revisions for the tracker (see the module docstring).
 
@@ -299,12 +319,9 @@ class OracleSource(UpdateSource):
         pick = torch.randint(len(ok), (self._per_frame,), generator=generator, device=generator.device).cpu().numpy()
         sel = ok[pick]
         cx, cy = xs.ravel()[sel], ys.ravel()[sel]
-        self.observe(t_us, slot, np.stack([cx, cy], axis=-1).astype(np.float64), generator)
-        steps = np.arange(-r, r + 1)
-        px = np.broadcast_to(cx[:, None, None] + steps[None, None, :], (len(sel), 2 * r + 1, 2 * r + 1))
-        py = np.broadcast_to(cy[:, None, None] + steps[None, :, None], px.shape)
-        patches = np.stack([px, py, np.ones_like(px)], axis=1).astype(np.float32)
-        return torch.from_numpy(patches).to(voxel.device)
+        centres = np.stack([cx, cy], axis=-1).astype(np.float64)
+        self.observe(t_us, slot, centres, generator)
+        return patch_grid(centres, self.patch_size, voxel.device)
 
     def truth(self, coords: Tensor, edges: Edges) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The exact revision of every edge.
@@ -344,4 +361,4 @@ class OracleSource(UpdateSource):
         return hidden, delta, weight
 
 
-__all__ = ["Edges", "NetworkSource", "OracleSource", "UpdateSource"]
+__all__ = ["Edges", "NetworkSource", "OracleSource", "UpdateSource", "patch_grid"]
