@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import torch
 
-from eventvo.errors import TrackingError
+from eventvo.errors import ConfigError, TrackingError
 from eventvo.eval import evaluate
 from eventvo.events.calibration import Calibration
 from eventvo.vo import KLTConfig, KLTSource, Tracker, VOConfig, track_file
@@ -102,14 +102,45 @@ def test_tracks_follow_a_known_sub_pixel_translation():
         assert (delta[ok] - want).abs().max() < 0.03  # px at 1/4 resolution (0.12 px at full resolution)
 
 
+def test_the_anchor_alignment_undoes_a_drift_of_the_chain():
+    # a chain of grid-to-grid steps keeps any error it picked up; aligning the anchor image
+    # straight into the new grid does not: move every live track's last position by 0.3 px each
+    # way (a drifted chain) and track one more grid of blobs whose motion is known
+    h, w = 72, 96
+    rng = np.random.default_rng(5)
+    base = rng.random((40, 2)) * [w - 40, h - 30] + 15
+    shift = np.array([0.6, -0.3])  # px per grid, full resolution
+    errors = {}
+    for span in (1, 16):
+        src = KLTSource(config=KLTConfig(accumulate=1, anchor_span=span))
+        src.reset(8, 16, torch.ones(4), (h, w))
+        gen = torch.Generator().manual_seed(0)
+        for k in range(3):
+            src.extract(blob_voxel(base + k * shift, h, w), k, k, gen)
+        src._pos[src._live % src._rows, 2] += 0.3
+        src.extract(blob_voxel(base + 3 * shift, h, w), 3, 3, gen)
+        rows = src._live % src._rows
+        rows = rows[src._born[rows] == 0]
+        assert len(rows) >= 20
+        moved = src._pos[rows, 3] - src._pos[rows, 0]
+        errors[span] = float(np.median(np.linalg.norm(moved - 3 * shift, axis=1)))
+    assert errors[16] < 0.05  # px: the anchor's own alignment
+    assert errors[1] > 0.3  # the chain alone keeps the 0.42 px drift
+
+
+@pytest.mark.parametrize("options", [{"anchor_span": 0}, {"anchor_span": 97, "memory": 96}])
+def test_anchor_settings_out_of_range_are_a_clear_error(options):
+    with pytest.raises(ConfigError, match="anchor_span"):
+        KLTConfig(**options)
+
+
 def test_tracks_a_short_rendered_sequence_better_than_standing_still():
-    # 2 s of slow hand-held motion at 120x90, a grid per 20 ms. The front-end's translation is
-    # rough and its result depends on the patch draws: measured ATE 0.85, 0.72 and 0.89x the
-    # identity baseline's for seeds 0-2 (0.62-0.90 over seeds 0-5). The bound: every seed beats
-    # standing still, and their median by a clear margin.
+    # 2 s of slow hand-held motion at 120x90, a grid per 20 ms. The result depends on the patch
+    # draws: measured ATE 0.53, 0.98, 0.85, 0.64 and 0.54x the identity baseline's for seeds 0-4
+    # (0.81 for seed 5). The bound: their median well below standing still, and no seed far above.
     seq = rendered_sequence("slow_handheld", 2.0, 120, 90, seed=1, interval_us=20_000)
     ratios = []
-    for seed in range(3):
+    for seed in range(5):
         tracker = Tracker(KLTSource(), seq.calib, VOConfig.preset("classical"), seed=seed)
         for stamp, voxel in zip(seq.stamps, seq.voxels):
             tracker.track(int(stamp), voxel)
@@ -117,7 +148,7 @@ def test_tracks_a_short_rendered_sequence_better_than_standing_still():
         assert tracker.stats.initialized and not tracker.stats.lost and np.isfinite(traj.poses).all()
         m = evaluate(traj, seq.groundtruth).metrics
         ratios.append(m.ate_rmse_m / m.identity_ate_m)
-    assert max(ratios) < 1.0 and float(np.median(ratios)) < 0.95, ratios
+    assert float(np.median(ratios)) < 0.8 and max(ratios) < 1.1, ratios
 
 
 def test_a_sensor_smaller_than_the_tracking_window_is_a_clear_error():
@@ -136,13 +167,20 @@ def test_empty_windows_give_a_clear_error():
 
 
 @pytest.mark.skipif(not SLIDER.is_dir(), reason="the ECD slider_depth clip is not present")
-@pytest.mark.xfail(strict=True, reason="known: the clip initialises but BA explains its 5 px of flow by a 3 deg yaw "
-                                       "and moves along -x (rotation-translation ambiguity at initialisation)")
-def test_the_real_slider_clip_initialises_and_moves_along_plus_x():
+def test_the_real_slider_clip_initialises():
     result = track_file(SLIDER, KLTSource(), VOConfig.preset("classical"))
     assert result.stats.grids >= VOConfig.preset("classical").min_windows
     assert result.stats.initialized, "the plain run must initialise on the 0.17 s clip"
-    poses = result.trajectory.poses
-    assert np.isfinite(poses).all()
-    step = poses[-1, :3] - poses[0, :3]  # the first pose is the identity: camera axes = world axes
-    assert step[0] > 0.5 * np.linalg.norm(step)
+    assert np.isfinite(result.trajectory.poses).all()
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not SLIDER.is_dir(), reason="the ECD slider_depth clip is not present")
+@pytest.mark.xfail(strict=True, reason="known: only seeds 0 and 1 of 0-7 move along +x; the others explain the "
+                                       "clip's 5 px of flow by a 3 deg yaw and move along -x (rotation-translation "
+                                       "ambiguity at initialisation)")
+def test_the_real_slider_clip_moves_along_plus_x_whatever_the_seed():
+    for seed in range(5):
+        poses = track_file(SLIDER, KLTSource(), VOConfig.preset("classical"), seed=seed).trajectory.poses
+        step = poses[-1, :3] - poses[0, :3]  # the first pose is the identity: camera axes = world axes
+        assert step[0] > 0.5 * np.linalg.norm(step), f"seed {seed} moves along {step / np.linalg.norm(step)}"

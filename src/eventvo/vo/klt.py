@@ -7,6 +7,10 @@ and scaled to 8 bits. Features are corners of that image (Shi-Tomasi, spread by 
 distance) and are tracked grid to grid with pyramidal Lucas-Kanade (OpenCV), starting from the
 track's last displacement, and kept only while the forward-backward check holds. Consecutive grids
 look alike, so a chain of short steps holds where one alignment across many grids would not.
+But a chain keeps every error a step makes, so each chained position is then refined by aligning
+the track's *anchor* image (a recent grid's, at most ``anchor_span`` grids old) straight into the
+new grid; the anchor moves up to the previous grid when that alignment fails its
+forward-backward check or the anchor grows too old, so errors add up only at those moves.
 
 Every track remembers its position in each grid it lived through (a ring of ``memory`` grids).
 A new frame's patches are live tracks, the oldest first within each cell of a grid over the image
@@ -53,6 +57,10 @@ class KLTConfig:
         cells: (rows, cols) grid over the image that spreads each frame's patches.
         border: features closer than this to the border are dropped, px.
         memory: grids a track remembers its positions for (must cover the tracker's window).
+        anchor_span: grids a track's anchor image is kept for: every step chained from the
+            previous grid is refined by aligning the anchor image directly into the new one, so
+            that the chain's small per-step errors do not add up; the anchor moves to the
+            previous grid when that alignment fails its forward-backward check or grows too old.
         fb_sigma: forward-backward error (px) at which an edge's weight halves.
         robust_px: revision (px at 1/4 resolution) at which an edge's weight halves (Cauchy).
     """
@@ -69,13 +77,14 @@ class KLTConfig:
     cells: tuple[int, int] = (4, 4)
     border: float = 4.0
     memory: int = 96
+    anchor_span: int = 16
     fb_sigma: float = 0.25
     robust_px: float = 1.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.window, int) or self.window < 5 or self.window % 2 == 0:
             raise ConfigError(f"window must be an odd integer >= 5, got {self.window!r}")
-        for name in ("accumulate", "levels", "iterations", "max_features", "memory"):
+        for name in ("accumulate", "levels", "iterations", "max_features", "memory", "anchor_span"):
             value = getattr(self, name)
             if not isinstance(value, int) or value < (0 if name == "levels" else 1):
                 raise ConfigError(f"{name} must be a {'non-negative' if name == 'levels' else 'positive'} integer, "
@@ -85,6 +94,8 @@ class KLTConfig:
                 raise ConfigError(f"{name} must be positive, got {getattr(self, name)}")
         if not 0 < self.quality < 1 or self.border < 0:
             raise ConfigError(f"quality must lie in (0, 1) and border be >= 0, got {self.quality} and {self.border}")
+        if self.anchor_span > self.memory:
+            raise ConfigError(f"anchor_span ({self.anchor_span}) must not exceed memory ({self.memory})")
         if len(self.cells) != 2 or min(self.cells) < 1:
             raise ConfigError(f"cells must be two positive integers, got {self.cells!r}")
 
@@ -177,22 +188,24 @@ class KLTSource(UpdateSource):
         self._cum = np.zeros((self._rows, cfg.memory), np.float64)  # summed squared fb errors since birth
         self._id = np.full(self._rows, NO_TRACK, np.int64)
         self._born = np.zeros(self._rows, np.int64)
+        self._anchor = np.zeros(self._rows, np.int64)  # grid of each track's anchor image
+        self._images: list[np.ndarray | None] = [None] * cfg.anchor_span  # by grid % anchor_span
         self._next_id = 0
         self._live = np.zeros(0, np.int64)  # ids of the live tracks
         self._step = np.zeros((0, 2), np.float32)  # their last displacement, px
         self._grid = -1  # grids extracted since the reset
         self._recent: collections.deque[np.ndarray] = collections.deque(maxlen=cfg.accumulate)
-        self._image: np.ndarray | None = None  # the previous grid's event image
         self._slot_grid = np.full(capacity, -1, np.int64)
         self._slot_tracks = np.full((capacity, patches_per_frame), NO_TRACK, np.int64)
 
     # -- tracking ------------------------------------------------------------------------------
 
-    def _lk(self, prev: np.ndarray, nxt: np.ndarray, pts: np.ndarray, guess: np.ndarray):
+    def _lk(self, prev: np.ndarray, nxt: np.ndarray, pts: np.ndarray, guess: np.ndarray, levels: int | None = None):
         cfg = self.config
         criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, cfg.iterations, 0.01)
         out, status, _ = cv2.calcOpticalFlowPyrLK(prev, nxt, pts.reshape(-1, 1, 2), guess.reshape(-1, 1, 2).copy(),
-                                                  winSize=(cfg.window, cfg.window), maxLevel=cfg.levels,
+                                                  winSize=(cfg.window, cfg.window),
+                                                  maxLevel=cfg.levels if levels is None else levels,
                                                   criteria=criteria, flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
         return out.reshape(-1, 2), status.reshape(-1).astype(bool)
 
@@ -202,22 +215,50 @@ class KLTSource(UpdateSource):
         return (pts[:, 0] >= b) & (pts[:, 1] >= b) & (pts[:, 0] <= w - 1 - b) & (pts[:, 1] <= h - 1 - b)
 
     def _advance(self, image: np.ndarray) -> None:
-        """Track the live features from the previous grid into this one (column ``self._grid``)."""
-        if self._image is None or self._live.size == 0:
+        """Track the live features from the previous grid into this one (column ``self._grid``),
+        given this grid's event image."""
+        previous = self._images[(self._grid - 1) % self.config.anchor_span]
+        if previous is None or self._live.size == 0:
             self._live, self._step = self._live[:0], self._step[:0]
             return
         col_prev, col = (self._grid - 1) % self.config.memory, self._grid % self.config.memory
         rows = self._live % self._rows
         start = self._pos[rows, col_prev]
-        fwd, ok_f = self._lk(self._image, image, start, start + self._step)
-        back, ok_b = self._lk(image, self._image, fwd, start)
+        fwd, ok_f = self._lk(previous, image, start, start + self._step)
+        back, ok_b = self._lk(image, previous, fwd, start)
         fb = np.linalg.norm(back - start, axis=1)
         keep = ok_f & ok_b & np.isfinite(fb) & (fb < self.config.max_fb_px) & self._inside(fwd)
-        rows = rows[keep]
-        self._pos[rows, col] = fwd[keep]
-        self._cum[rows, col] = self._cum[rows, col_prev] + fb[keep].astype(np.float64) ** 2
-        self._step = (fwd - start)[keep]
+        rows, fwd, start = rows[keep], fwd[keep], start[keep]
+        cum = self._cum[rows, col_prev] + fb[keep].astype(np.float64) ** 2
+        self._refine(image, rows, fwd, cum)
+        self._pos[rows, col] = fwd
+        self._cum[rows, col] = cum
+        self._step = fwd - start
         self._live = self._live[keep]
+
+    def _refine(self, image: np.ndarray, rows: np.ndarray, pts: np.ndarray, cum: np.ndarray) -> None:
+        """Align each track's anchor image into this grid's ``image`` from the chained positions ``pts``
+        (updated in place, as is ``cum``, the summed squared fb errors since birth); tracks whose
+        alignment fails, or whose anchor is too old, are re-anchored at the previous grid."""
+        cfg = self.config
+        grid, mem = self._grid, cfg.memory
+        anchor = self._anchor[rows]
+        stale = (grid - anchor > cfg.anchor_span - 1) | (anchor >= grid - 1)
+        for a in np.unique(anchor[~stale]):
+            sel = np.flatnonzero((anchor == a) & ~stale)
+            ref = self._images[a % cfg.anchor_span]
+            base = self._pos[rows[sel], a % mem]
+            # the chained position is within a fraction of a pixel: no pyramid is needed
+            out, ok_f = self._lk(ref, image, base, pts[sel], levels=0)
+            back, ok_b = self._lk(image, ref, out, base, levels=0)
+            fb = np.linalg.norm(back - base, axis=1)
+            good = ok_f & ok_b & np.isfinite(fb) & (fb < cfg.max_fb_px) & self._inside(out)
+            # an answer far from the chain's is another match, not a correction of its drift
+            good &= np.linalg.norm(out - pts[sel], axis=1) < cfg.max_fb_px * 4
+            pts[sel[good]] = out[good]
+            cum[sel[good]] = self._cum[rows[sel[good]], a % mem] + fb[good].astype(np.float64) ** 2
+            stale[sel[~good]] = True
+        self._anchor[rows[stale & (anchor < grid - 1)]] = grid - 1
 
     def _detect(self, image: np.ndarray) -> None:
         """New features where the image has corners and no live feature is near."""
@@ -243,6 +284,7 @@ class KLTSource(UpdateSource):
         self._cum[rows] = 0.0
         self._id[rows] = ids
         self._born[rows] = self._grid
+        self._anchor[rows] = self._grid
         self._pos[rows, col] = pts
         self._live = np.concatenate([self._live, ids])
         self._step = np.concatenate([self._step, np.zeros((len(pts), 2), np.float32)])
@@ -255,7 +297,7 @@ class KLTSource(UpdateSource):
         self._pos[:, self._grid % cfg.memory] = np.nan  # the column of the grid `memory` ago
         self._advance(image)
         self._detect(image)
-        self._image = image
+        self._images[self._grid % cfg.anchor_span] = image
         m = self._per_frame
         col = self._grid % cfg.memory
         rows = self._live % self._rows
