@@ -209,6 +209,20 @@ class KLTSource(UpdateSource):
                                                   criteria=criteria, flags=cv2.OPTFLOW_USE_INITIAL_FLOW)
         return out.reshape(-1, 2), status.reshape(-1).astype(bool)
 
+    def _there_and_back(self, prev: np.ndarray, nxt: np.ndarray, pts: np.ndarray, guess: np.ndarray,
+                        levels: int | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Track ``pts`` (N, 2) of ``prev`` into ``nxt`` from ``guess`` and back again.
+
+        Returns:
+            (N, 2) positions in ``nxt``, (N,) forward-backward error (px) and (N,) bool: both
+            directions converged, the error is below ``max_fb_px`` and the position is inside.
+        """
+        out, ok_f = self._lk(prev, nxt, pts, guess, levels)
+        back, ok_b = self._lk(nxt, prev, out, pts, levels)
+        fb = np.linalg.norm(back - pts, axis=1)
+        good = ok_f & ok_b & np.isfinite(fb) & (fb < self.config.max_fb_px) & self._inside(out)
+        return out, fb, good
+
     def _inside(self, pts: np.ndarray) -> np.ndarray:
         b = self.config.border
         h, w = self._size
@@ -224,10 +238,7 @@ class KLTSource(UpdateSource):
         col_prev, col = (self._grid - 1) % self.config.memory, self._grid % self.config.memory
         rows = self._live % self._rows
         start = self._pos[rows, col_prev]
-        fwd, ok_f = self._lk(previous, image, start, start + self._step)
-        back, ok_b = self._lk(image, previous, fwd, start)
-        fb = np.linalg.norm(back - start, axis=1)
-        keep = ok_f & ok_b & np.isfinite(fb) & (fb < self.config.max_fb_px) & self._inside(fwd)
+        fwd, fb, keep = self._there_and_back(previous, image, start, start + self._step)
         rows, fwd, start = rows[keep], fwd[keep], start[keep]
         cum = self._cum[rows, col_prev] + fb[keep].astype(np.float64) ** 2
         self._refine(image, rows, fwd, cum)
@@ -249,10 +260,7 @@ class KLTSource(UpdateSource):
             ref = self._images[a % cfg.anchor_span]
             base = self._pos[rows[sel], a % mem]
             # the chained position is within a fraction of a pixel: no pyramid is needed
-            out, ok_f = self._lk(ref, image, base, pts[sel], levels=0)
-            back, ok_b = self._lk(image, ref, out, base, levels=0)
-            fb = np.linalg.norm(back - base, axis=1)
-            good = ok_f & ok_b & np.isfinite(fb) & (fb < cfg.max_fb_px) & self._inside(out)
+            out, fb, good = self._there_and_back(ref, image, base, pts[sel], levels=0)
             # an answer far from the chain's is another match, not a correction of its drift
             good &= np.linalg.norm(out - pts[sel], axis=1) < cfg.max_fb_px * 4
             pts[sel[good]] = out[good]
