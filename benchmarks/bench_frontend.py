@@ -3,6 +3,7 @@
     python benchmarks/bench_frontend.py data/heldout data/heldout/distorted
     python benchmarks/bench_frontend.py data/val --config classical --window-ms 50
     python benchmarks/bench_frontend.py data/heldout/fast_handheld_009000.h5 --blackout 2.5
+    python benchmarks/bench_frontend.py data/heldout --hot-pixels 30 --set hot_pixel_ratio=0
 
 Every ``*.h5`` file and every folder with an ``events.txt`` under the given folder(s) is tracked
 with :func:`eventvo.vo.track_file` exactly as the plain ``eventvo run FILE`` does (the
@@ -13,6 +14,10 @@ ATE over the identity baseline's ATE, R_rmse (after the Sim(3) alignment), the r
 measure for the rotation preset), the failure verdict, grids and grids/s; then the median ATE %
 of path. ``--blackout S`` removes the events of [S, S + 0.6) s after the
 recording's start (a sensor blackout) before tracking, and also reports whether every pose is finite.
+``--hot-pixels N`` adds N hot pixels (random places, each firing at ``--hot-hz`` with random
+polarity through the whole recording, as a real sensor's do) before tracking; ``--set
+FIELD=VALUE`` changes a field of the VO config (``hot_pixel_ratio=0`` switches off the filter that
+``eventvo run`` applies against them).
 """
 
 from __future__ import annotations
@@ -24,6 +29,7 @@ from pathlib import Path
 
 import numpy as np
 import torch
+import yaml
 
 from eventvo.eval import evaluate
 from eventvo.events import EventArray
@@ -66,6 +72,23 @@ def blackout(events: EventArray, start_s: float, length_s: float) -> EventArray:
     return EventArray.concatenate([events.slice_index(0, a), events.slice_index(b, len(events))])
 
 
+def add_hot_pixels(events: EventArray, count: int, rate_hz: float, seed: int = 0) -> EventArray:
+    """The events with ``count`` hot pixels added: random pixels, each firing at uniformly random
+    times at ``rate_hz`` over the recording's span, random polarity (a stable sort keeps the
+    recording's own order)."""
+    rng = np.random.default_rng(seed)
+    x = rng.integers(0, events.width, count)
+    y = rng.integers(0, events.height, count)
+    t0, t1 = int(events.t[0]), int(events.t[-1])
+    per_pixel = int((t1 - t0) * 1e-6 * rate_hz)
+    t = np.concatenate([events.t, rng.integers(t0, t1 + 1, count * per_pixel)])
+    order = np.argsort(t, kind="stable")
+    xs = np.concatenate([events.x, np.repeat(x, per_pixel).astype(events.x.dtype)])
+    ys = np.concatenate([events.y, np.repeat(y, per_pixel).astype(events.y.dtype)])
+    ps = np.concatenate([events.p, rng.choice(np.array([-1, 1], events.p.dtype), count * per_pixel)])
+    return EventArray(xs[order], ys[order], t[order], ps[order], events.height, events.width)
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("folders", type=Path, nargs="+", help="folders of recordings (or recordings)")
@@ -75,6 +98,10 @@ def main() -> None:
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--blackout", type=float, default=None, metavar="S",
                         help="remove the events of [S, S + 0.6) s after the start before tracking")
+    parser.add_argument("--hot-pixels", type=int, default=0, metavar="N", help="add N hot pixels before tracking")
+    parser.add_argument("--hot-hz", type=float, default=1000.0, help="event rate of each added hot pixel, Hz")
+    parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                        help="change a field of the VO config (repeatable; YAML values)")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     print("| recording | ATE [% path] | ATE / identity | R_rmse [deg] | R drift [deg] | failed | grids | grids/s |")
@@ -83,9 +110,15 @@ def main() -> None:
     for path in recordings(args.folders):
         source, name = default_source()
         config = load_vo_config(args.config or name)
+        for item in args.set:
+            field, _, value = item.partition("=")
+            config = dataclasses.replace(config, **{field: yaml.safe_load(value)})
         recording = open_recording(path)
         if args.blackout is not None:
             recording = dataclasses.replace(recording, events=blackout(recording.events, args.blackout, 0.6))
+        if args.hot_pixels:
+            recording = dataclasses.replace(recording, events=add_hot_pixels(recording.events, args.hot_pixels,
+                                                                              args.hot_hz, args.seed))
         start = time.perf_counter()
         result = track_file(recording, source, config, window_ms=args.window_ms, seed=args.seed)
         wall = time.perf_counter() - start

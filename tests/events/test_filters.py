@@ -5,7 +5,13 @@ import pytest
 import torch
 
 from eventvo.events.container import EventArray
-from eventvo.events.filters import hot_pixel_mask, refractory_filter, remove_hot_pixels, remove_hot_voxels
+from eventvo.events.filters import (
+    hot_pixel_mask,
+    isolated_hot_pixel_mask,
+    refractory_filter,
+    remove_hot_pixels,
+    remove_hot_voxels,
+)
 
 
 def _devo_remove_hot_voxels(voxel: torch.Tensor, num_stds: float) -> torch.Tensor:
@@ -63,6 +69,40 @@ def test_hot_pixel_mask_and_removal():
     assert same is part and none == 0
     with pytest.raises(ValueError, match=r"mask must be \(30, 40\)"):
         remove_hot_pixels(part, mask=np.zeros((40, 30), bool))
+
+
+def _brute_isolated_hot(counts: np.ndarray, ratio: float) -> np.ndarray:
+    """Pixel by pixel: count above ratio * (1 + median of the 3x3 neighbourhood, borders replicated)."""
+    h, w = counts.shape
+    out = np.zeros((h, w), bool)
+    for yy in range(h):
+        for xx in range(w):
+            block = [counts[min(max(yy + dy, 0), h - 1), min(max(xx + dx, 0), w - 1)]
+                     for dy in (-1, 0, 1) for dx in (-1, 0, 1)]
+            out[yy, xx] = counts[yy, xx] > ratio * (1 + np.median(block))
+    return out
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_isolated_hot_pixel_mask_matches_a_brute_force_computation(seed):
+    rng = np.random.default_rng(seed)
+    # a scene edge (a busy band of columns) and three hot pixels, one in a corner
+    n = 20_000
+    x = np.concatenate([rng.integers(0, 40, n), rng.integers(10, 14, n), np.full(900, 3), np.full(700, 0),
+                        np.full(3000, 12)])
+    y = np.concatenate([rng.integers(0, 30, n), rng.integers(0, 30, n), np.full(900, 7), np.full(700, 29),
+                        np.full(3000, 20)])
+    t = np.sort(rng.integers(0, 10**6, x.size))
+    events = EventArray.from_arrays(x, y, t, rng.integers(0, 2, x.size), 30, 40)
+    counts = np.zeros((30, 40))
+    np.add.at(counts, (y, x), 1)
+    for ratio in (3.0, 10.0):
+        mask = isolated_hot_pixel_mask(events, ratio)
+        np.testing.assert_array_equal(mask, _brute_isolated_hot(counts, ratio))
+    # at 10x: the three hot pixels (the one on the busy band too), and not the band itself
+    assert set(zip(*np.nonzero(isolated_hot_pixel_mask(events, 10.0)))) == {(7, 3), (29, 0), (20, 12)}
+    with pytest.raises(ValueError, match="ratio"):
+        isolated_hot_pixel_mask(events, 0.0)
 
 
 def test_pixel_filters_need_raw_coordinates():

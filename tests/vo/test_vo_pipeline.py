@@ -12,6 +12,7 @@ import yaml
 from eventvo import ConfigError, InputError
 from eventvo.events import Calibration, EventArray, Recording, save_calibration
 from eventvo.vo import VOConfig, camera_of, make_windows, undistorter_for, voxel_stream
+from eventvo.vo.pipeline import drop_hot_pixels
 
 CALIB = Calibration(64, 48, 50.0, 50.0, 31.5, 23.5)
 
@@ -76,6 +77,26 @@ def test_window_precedence():
     assert "events each" in text and len(w) >= classical.min_windows and len(set(w.counts[:-1])) == 1
     with pytest.raises(ConfigError):
         make_windows(rec, cfg, window_ms=0)
+
+
+def test_hot_pixels_are_left_out_before_the_windows_are_cut():
+    rec = recording()
+    ev = rec.events
+    # two pixels firing every 100 us, far above the ~2 events of every other pixel
+    hot_t = np.arange(0, 300_000, 100, dtype=np.int64)
+    x = np.concatenate([ev.x, np.full(hot_t.size, 5, ev.x.dtype), np.full(hot_t.size, 60, ev.x.dtype)])
+    y = np.concatenate([ev.y, np.full(hot_t.size, 7, ev.y.dtype), np.full(hot_t.size, 40, ev.y.dtype)])
+    t = np.concatenate([ev.t, hot_t, hot_t])
+    order = np.argsort(t, kind="stable")
+    p = np.concatenate([ev.p, np.ones(2 * hot_t.size, ev.p.dtype)])
+    noisy = Recording(EventArray(x[order], y[order], t[order], p[order], 48, 64), Path("hot.h5"), "h5", CALIB)
+    cleaned, hot = drop_hot_pixels(noisy, 10.0)
+    assert hot == 2 and len(cleaned.events) == len(ev) - int(((ev.x == 5) & (ev.y == 7)).sum()
+                                                              + ((ev.x == 60) & (ev.y == 40)).sum())
+    assert drop_hot_pixels(rec, 10.0) == (rec, 0)  # no pixel stands out
+    assert drop_hot_pixels(noisy, 0.0) == (noisy, 0)  # the filter is off
+    with pytest.raises(ConfigError, match="hot_pixel_ratio"):
+        VOConfig(hot_pixel_ratio=-1.0)
 
 
 def test_windows_sharing_a_stamp_are_dropped():

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import torch
 
@@ -56,6 +57,24 @@ def hot_pixel_mask(events: EventArray, num_stds: float = 10.0) -> np.ndarray:
     """
     counts = np.bincount(_pixel_index(events), minlength=events.height * events.width).astype(np.float64)
     return (counts > counts.mean() + num_stds * counts.std()).reshape(events.height, events.width)
+
+
+def isolated_hot_pixel_mask(events: EventArray, ratio: float = 10.0) -> np.ndarray:
+    """(H, W) bool, True for pixels with more than ``ratio * (1 + m)`` events, where ``m`` is the
+    median event count of the 3x3 neighbourhood around the pixel (itself included).
+
+    A hot pixel fires whatever the scene does, so over a recording it stands far above its
+    neighbours, while a scene edge sweeps over neighbouring pixels alike. Unlike
+    :func:`hot_pixel_mask`, the threshold is local, so many hot pixels do not raise it for each
+    other, and a busy scene does not hide them. Compute it once on a whole recording.
+    """
+    if not ratio > 0:
+        raise ValueError(f"ratio must be positive, got {ratio}")
+    counts = np.bincount(_pixel_index(events), minlength=events.height * events.width)
+    counts = counts.astype(np.float32).reshape(events.height, events.width)
+    # OpenCV's 3x3 median on float32, replicating the border pixels
+    neighbours = cv2.medianBlur(counts, 3)
+    return counts > ratio * (1.0 + neighbours)
 
 
 def remove_hot_pixels(

@@ -80,6 +80,9 @@ class VOConfig:
             short recording still gives at least this many (0: no minimum).
         window_scale: windows anchored at image timestamps last this fraction of the mean image
             interval (0.5 on EDS).
+        hot_pixel_ratio: when > 0, :func:`~eventvo.vo.track_file` first drops the events of pixels
+            with more than this many times (1 + the median count of their 3x3 neighbourhood) events
+            over the recording (:func:`~eventvo.events.filters.isolated_hot_pixel_mask`).
     """
 
     patches_per_frame: int = 96
@@ -111,6 +114,7 @@ class VOConfig:
     window_events_per_px: float = 0.0
     min_windows: int = 0
     window_scale: float = 1.0
+    hot_pixel_ratio: float = 0.0
 
     def __post_init__(self) -> None:
         positive = ("patches_per_frame", "removal_window", "optimization_window", "patch_lifetime",
@@ -122,6 +126,8 @@ class VOConfig:
         for name in ("init_updates", "final_updates"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if not self.hot_pixel_ratio >= 0:
+            raise ConfigError(f"hot_pixel_ratio must be >= 0 (0: no hot-pixel filter), got {self.hot_pixel_ratio}")
         if self.keyframe_index < 1:
             raise ConfigError(f"keyframe_index must be >= 1, got {self.keyframe_index}")
         if self.init_frames < self.keyframe_index + 2:
@@ -222,6 +228,7 @@ PRESETS: dict[str, VOConfig] = {
         min_windows=30,
         removed_pose="neighbours",
         ba_rules="training",
+        hot_pixel_ratio=10.0,
     ),
 }
 

@@ -12,6 +12,7 @@ does not grow with the number of windows.
 
 from __future__ import annotations
 
+import dataclasses
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -28,7 +29,7 @@ from ..events.calibration import (
     load_calibration,
     parse_intrinsics,
 )
-from ..events.filters import remove_hot_voxels
+from ..events.filters import isolated_hot_pixel_mask, remove_hot_pixels, remove_hot_voxels
 from ..events.formats import open_recording
 from ..events.recording import Recording
 from ..events.undistort import Undistorter, pinhole_voxel_grid
@@ -196,6 +197,23 @@ def track_windows(tracker: Tracker, recording: Recording, windows: Windows, desc
     return RunResult(trajectory, tracker.stats, recording, tracker.camera, described, wall, tracker.points(), reports)
 
 
+def drop_hot_pixels(recording: Recording, ratio: float) -> tuple[Recording, int]:
+    """The recording without the events of its isolated hot pixels
+    (:func:`~eventvo.events.filters.isolated_hot_pixel_mask` over all its events; ``ratio`` 0: none
+    removed), and how many pixels that was."""
+    events = recording.events
+    if not ratio > 0 or events.is_undistorted or len(events) == 0:
+        return recording, 0
+    mask = isolated_hot_pixel_mask(events, ratio)
+    hot = int(mask.sum())
+    if hot == 0:
+        return recording, 0
+    kept, _ = remove_hot_pixels(events, mask=mask)
+    if len(kept) == 0:
+        raise InputError(recording.source, "holds only events of hot pixels")
+    return dataclasses.replace(recording, events=kept), hot
+
+
 def track_file(
     source: str | Path | Recording,
     model: DEVONet | UpdateSource,
@@ -231,7 +249,10 @@ def track_file(
     cam = camera_of(recording, calib, intrinsics, camera)
     undistorter = undistorter_for(cam)
     pinhole = undistorter.pinhole if undistorter is not None else cam
+    recording, hot = drop_hot_pixels(recording, config.hot_pixel_ratio)
     windows, described = make_windows(recording, config, window_ms, window_events)
+    if hot:
+        described += f"; the events of {hot} hot pixel{'s' if hot > 1 else ''} left out"
     if len(windows) == 0:
         raise InputError(recording.source, "no window holds events")
     if on_windows is not None:
@@ -240,5 +261,6 @@ def track_file(
     return track_windows(tracker, recording, windows, described, undistorter, progress=progress)
 
 
-__all__ = ["RunResult", "camera_of", "check_camera_options", "check_window_options", "make_windows", "track_file",
+__all__ = ["RunResult", "camera_of", "check_camera_options", "check_window_options", "drop_hot_pixels", "make_windows",
+           "track_file",
            "track_windows", "voxel_stream"]
