@@ -31,12 +31,13 @@ import numpy as np
 import torch
 import yaml
 
+from eventvo.config import from_dict, to_dict
 from eventvo.eval import evaluate
 from eventvo.events import EventArray
 from eventvo.events.formats import open_recording
 from eventvo.rigid import quat_to_matrix
 from eventvo.trajectory import Trajectory
-from eventvo.vo import default_source, load_vo_config, track_file
+from eventvo.vo import VOConfig, default_source, load_vo_config, track_file
 
 
 def rotation_drift_deg(est: Trajectory, gt: Trajectory) -> float:
@@ -103,16 +104,18 @@ def main() -> None:
     parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                         help="change a field of the VO config (repeatable; YAML values)")
     args = parser.parse_args()
+    settings = {}
+    for item in args.set:
+        field, _, value = item.partition("=")
+        settings[field] = yaml.safe_load(value)
     torch.set_num_threads(args.threads)
     print("| recording | ATE [% path] | ATE / identity | R_rmse [deg] | R drift [deg] | failed | grids | grids/s |")
     print("|---|---:|---:|---:|---:|---|---:|---:|")
     ates = []
     for path in recordings(args.folders):
         source, name = default_source()
-        config = load_vo_config(args.config or name)
-        for item in args.set:
-            field, _, value = item.partition("=")
-            config = dataclasses.replace(config, **{field: yaml.safe_load(value)})
+        # checked like a YAML file's values: an unknown field or a wrong type is a ConfigError
+        config = from_dict(VOConfig, {**to_dict(load_vo_config(args.config or name)), **settings}, source="--set")
         recording = open_recording(path)
         if args.blackout is not None:
             recording = dataclasses.replace(recording, events=blackout(recording.events, args.blackout, 0.6))

@@ -38,6 +38,11 @@ def _pixel_index(events: EventArray) -> np.ndarray:
     return events.y.astype(np.int64) * events.width + events.x
 
 
+def _pixel_counts(events: EventArray) -> np.ndarray:
+    """(H * W,) int64 events per pixel, row-major."""
+    return np.bincount(_pixel_index(events), minlength=events.height * events.width)
+
+
 def _keep(events: EventArray, keep: np.ndarray) -> tuple[EventArray, int]:
     removed = int(len(events) - np.count_nonzero(keep))
     if removed == 0:
@@ -55,7 +60,7 @@ def hot_pixel_mask(events: EventArray, num_stds: float = 10.0) -> np.ndarray:
     sensor. Compute it once on a whole recording, then apply it to any part of it with
     :func:`remove_hot_pixels`.
     """
-    counts = np.bincount(_pixel_index(events), minlength=events.height * events.width).astype(np.float64)
+    counts = _pixel_counts(events).astype(np.float64)
     return (counts > counts.mean() + num_stds * counts.std()).reshape(events.height, events.width)
 
 
@@ -70,8 +75,7 @@ def isolated_hot_pixel_mask(events: EventArray, ratio: float = 10.0) -> np.ndarr
     """
     if not ratio > 0:
         raise ValueError(f"ratio must be positive, got {ratio}")
-    counts = np.bincount(_pixel_index(events), minlength=events.height * events.width)
-    counts = counts.astype(np.float32).reshape(events.height, events.width)
+    counts = _pixel_counts(events).astype(np.float32).reshape(events.height, events.width)
     # OpenCV's 3x3 median on float32, replicating the border pixels
     neighbours = cv2.medianBlur(counts, 3)
     return counts > ratio * (1.0 + neighbours)

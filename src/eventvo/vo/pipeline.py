@@ -262,5 +262,4 @@ def track_file(
 
 
 __all__ = ["RunResult", "camera_of", "check_camera_options", "check_window_options", "drop_hot_pixels", "make_windows",
-           "track_file",
-           "track_windows", "voxel_stream"]
+           "track_file", "track_windows", "voxel_stream"]
