@@ -85,6 +85,25 @@ def test_show_scale_ignores_hot_pixels_and_missing_folder_is_a_user_error(tmp_pa
     assert "does not exist" in err and "internal" not in err
 
 
+def test_run_on_a_recording_of_nothing_but_hot_pixels_is_one_clear_line(tmp_path, capsys):
+    import numpy as np
+
+    from eventvo import Calibration, EventArray
+    from eventvo.events.formats import write_h5
+
+    # two pixels firing all the time on an otherwise dark sensor: nothing is left to track
+    t = np.arange(0, 400_000, 50, dtype=np.int64)
+    x = np.where(np.arange(t.size) % 2 == 0, 10, 40)
+    ev = EventArray.from_arrays(x, np.full(t.size, 20), t, np.ones(t.size, np.int64), 48, 64)
+    f = tmp_path / "hot.h5"
+    write_h5(f, ev, calibration=Calibration(64, 48, 50.0, 50.0, 32.0, 24.0))
+    out = tmp_path / "traj.txt"
+    assert main(["run", str(f), "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "hot.h5" in err[0] and "only events of hot pixels" in err[0]
+    assert not out.exists()
+
+
 def test_info_gives_units_and_warns_when_ground_truth_barely_overlaps(tmp_path, capsys):
     import numpy as np
 

@@ -548,21 +548,23 @@ def _track_with_progress(source, model, config, device, seed: int, quiet: bool, 
     from .progress import progress_bar
     from .vo import track_file
 
-    bar = progress_bar(0, unit="grid", desc="tracking", disable=quiet)
+    # the bar opens once the windows are cut, after every check of the input, so that a bad
+    # input prints its one error line and no empty bar
+    bars = []
 
     def on_windows(n: int) -> None:
-        bar.total = n
-        bar.refresh()
+        bars.append(progress_bar(n, unit="grid", desc="tracking", disable=quiet))
 
     def step(estimate) -> None:
-        bar.update(1)
-        bar.set_postfix_str(estimate.status, refresh=False)
+        bars[0].update(1)
+        bars[0].set_postfix_str(estimate.status, refresh=False)
 
     try:
         return track_file(source, model, config, device=device, seed=seed, progress=step, on_windows=on_windows,
                           **options)
     finally:
-        bar.close()
+        for bar in bars:
+            bar.close()
 
 
 def _not_initialised(stats, config, events, windows: str) -> str:

@@ -200,7 +200,12 @@ def track_windows(tracker: Tracker, recording: Recording, windows: Windows, desc
 def drop_hot_pixels(recording: Recording, ratio: float) -> tuple[Recording, int]:
     """The recording without the events of its isolated hot pixels
     (:func:`~eventvo.events.filters.isolated_hot_pixel_mask` over all its events; ``ratio`` 0: none
-    removed), and how many pixels that was."""
+    removed), and how many pixels that was. Only raw (sensor-pixel) coordinates are filtered;
+    events already undistorted pass as they are.
+
+    Raises:
+        InputError: every event belongs to a hot pixel.
+    """
     events = recording.events
     if not ratio > 0 or events.is_undistorted or len(events) == 0:
         return recording, 0
