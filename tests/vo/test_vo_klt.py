@@ -128,6 +128,29 @@ def test_the_anchor_alignment_undoes_a_drift_of_the_chain():
     assert errors[1] > 0.3  # the chain alone keeps the 0.42 px drift
 
 
+@pytest.mark.parametrize(("speed", "smear", "span"), [(0.3, 1 / 32, 3), (4.0, 1 / 32, 1), (4.0, 0.0, 3)])
+def test_the_event_image_spans_fewer_grids_while_the_tracks_move_fast(speed, smear, span):
+    # blobs moving `speed` px per grid: three grids of 4 px steps smear an edge over 12 px, so the
+    # image drops to one grid (at most 3 px of motion, 1/32 of the 96 px width); at 0.3 px it
+    # keeps all three, as it does whatever the motion with the bound off
+    h, w = 72, 96
+    rng = np.random.default_rng(7)
+    base = rng.random((40, 2)) * [w - 60, h - 30] + 15
+    src = KLTSource(config=KLTConfig(accumulate=3, smear=smear))
+    src.reset(8, 16, torch.ones(4), (h, w))
+    gen = torch.Generator().manual_seed(0)
+    for k in range(8):
+        src.extract(blob_voxel(base + k * np.array([speed, 0.0]), h, w), k, k, gen)
+    assert src._span == span
+    assert abs(src._motion - speed) < 0.5
+
+
+@pytest.mark.parametrize("smear", [-0.1, 1.0])
+def test_a_smear_bound_out_of_range_is_a_clear_error(smear):
+    with pytest.raises(ConfigError, match="smear"):
+        KLTConfig(smear=smear)
+
+
 @pytest.mark.parametrize("options", [{"anchor_span": 0}, {"anchor_span": 97, "memory": 96}])
 def test_anchor_settings_out_of_range_are_a_clear_error(options):
     with pytest.raises(ConfigError, match="anchor_span"):

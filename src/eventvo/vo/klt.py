@@ -37,15 +37,25 @@ from .sources import Edges, UpdateSource, patch_grid
 #: No track (a patch that found no feature, or a track row that has been reused).
 NO_TRACK = -1
 
+#: Margin of the image span's changes: one grid fewer once the smear exceeds its bound by this
+#: factor, one more once the longer span would stay below the bound by it, so that a motion
+#: near the bound does not switch the images' span (and the features' lag) back and forth.
+SPAN_MARGIN = 1.25
+
 
 @dataclass
 class KLTConfig:
     """Settings of :class:`KLTSource` (pixels at full resolution).
 
     Attributes:
-        accumulate: grids summed into each event image (the newest and those before it):
+        accumulate: grids summed into each event image at most (the newest and those before it):
             consecutive images then share most of their events and look alike, so tracks live
             longer; the image's features lag the newest grid by about half of that span.
+        smear: the most the live tracks' median motion may add up to over the grids of one event
+            image, as a share of the image width (1/60: 4 px at 240 px, so that a sensor of
+            another size makes the same choice on the same motion): faster motion gets fewer grids
+            per image (down to one), so that an edge's smear, and the lag of its features, stay
+            short; 0 always sums ``accumulate``.
         blur_sigma: standard deviation of the Gaussian blur of the event image, px.
         window: side of the Lucas-Kanade window, px (odd).
         levels: pyramid levels above the full-resolution image.
@@ -66,6 +76,7 @@ class KLTConfig:
     """
 
     accumulate: int = 3
+    smear: float = 1 / 60
     blur_sigma: float = 1.0
     window: int = 15
     levels: int = 2
@@ -92,6 +103,8 @@ class KLTConfig:
         for name in ("blur_sigma", "max_fb_px", "min_distance", "fb_sigma", "robust_px"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"{name} must be positive, got {getattr(self, name)}")
+        if not 0 <= self.smear < 1:
+            raise ConfigError(f"smear must lie in [0, 1) (a share of the image width), got {self.smear}")
         if not 0 < self.quality < 1 or self.border < 0:
             raise ConfigError(f"quality must lie in (0, 1) and border be >= 0, got {self.quality} and {self.border}")
         if self.anchor_span > self.memory:
@@ -195,6 +208,8 @@ class KLTSource(UpdateSource):
         self._step = np.zeros((0, 2), np.float32)  # their last displacement, px
         self._grid = -1  # grids extracted since the reset
         self._recent: collections.deque[np.ndarray] = collections.deque(maxlen=cfg.accumulate)
+        self._span = cfg.accumulate  # grids in the current event image
+        self._motion = 0.0  # median displacement of the tracks at the last grid, px
         self._slot_grid = np.full(capacity, -1, np.int64)
         self._slot_tracks = np.full((capacity, patches_per_frame), NO_TRACK, np.int64)
 
@@ -246,6 +261,20 @@ class KLTSource(UpdateSource):
         self._cum[rows, col] = cum
         self._step = fwd - start
         self._live = self._live[keep]
+        if len(fwd):
+            self._motion = float(np.median(np.linalg.norm(self._step, axis=1)))
+
+    def _update_span(self) -> None:
+        """Grids in the next event image: fewer while the tracks' motion over the span would exceed
+        ``smear`` of the image width, more again once it would not (by :data:`SPAN_MARGIN`)."""
+        cfg = self.config
+        bound = cfg.smear * self._size[1]  # px
+        if bound <= 0:
+            return
+        if self._span > 1 and self._span * self._motion > bound * SPAN_MARGIN:
+            self._span -= 1
+        elif self._span < cfg.accumulate and (self._span + 1) * self._motion * SPAN_MARGIN < bound:
+            self._span += 1
 
     def _refine(self, image: np.ndarray, rows: np.ndarray, pts: np.ndarray, cum: np.ndarray) -> None:
         """Align each track's anchor image into this grid's ``image`` from the chained positions ``pts``
@@ -300,7 +329,8 @@ class KLTSource(UpdateSource):
     def extract(self, voxel: Tensor, t_us: int, slot: int, generator: torch.Generator) -> Tensor:
         cfg = self.config
         self._recent.append(voxel.detach().float().cpu().numpy())
-        image = event_image(list(self._recent), cfg.blur_sigma)
+        self._update_span()
+        image = event_image(list(self._recent)[-self._span :], cfg.blur_sigma)
         self._grid += 1
         self._pos[:, self._grid % cfg.memory] = np.nan  # the column of the grid `memory` ago
         self._advance(image)
