@@ -160,7 +160,7 @@ def test_anchor_settings_out_of_range_are_a_clear_error(options):
 def test_tracks_a_short_rendered_sequence_better_than_standing_still():
     # 2 s of slow hand-held motion at 120x90, a grid per 20 ms. The result depends on the patch
     # draws: measured ATE 0.84, 0.96, 0.42, 0.53 and 0.66x the identity baseline's for seeds 0-4
-    # (0.98 for seed 5; the images span one or two grids in 18 of the 100). The bound: their
+    # (0.98 for seed 5, whose images span one or two grids in 18 of the 100). The bound: their
     # median well below standing still, and no seed far above.
     seq = rendered_sequence("slow_handheld", 2.0, 120, 90, seed=1, interval_us=20_000)
     ratios = []
