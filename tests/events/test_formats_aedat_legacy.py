@@ -109,6 +109,16 @@ def test_aedat2_timestamp_wrap(tmp_path, same_events):
     same_events(read_events(write_aedat2(tmp_path / "w.aedat", ev)), ev)
 
 
+def test_aedat2_data_that_starts_with_a_hash_byte(tmp_path, same_events):
+    # the first event's address 0x23...... (raw y 140 on a DAVIS240: y = 39) starts with the byte
+    # '#', as a header line does; AEDAT 2.0 marks no end of its header, so the text decides
+    ev = EventArray(x=np.array([5, 7], np.uint16), y=np.array([39, 2], np.uint16), t=np.array([10, 20]),
+                    p=np.array([1, -1], np.int8), width=240, height=180)
+    path = write_aedat2(tmp_path / "rec.aedat", ev)
+    assert path.read_bytes().split(b"2018\r\n", 1)[1][:1] == b"#"
+    same_events(read_events(path), ev)
+
+
 def test_aedat2_truncated_empty_and_outside(tmp_path, make_events):
     path = write_aedat2(tmp_path / "rec.aedat", make_events(50, 240, 180))
     data = path.read_bytes()

@@ -69,11 +69,22 @@ def _chip_size(name: str) -> tuple[int, int] | None:
     return None
 
 
+#: Bytes a header line may hold: printable Latin-1 text, tabs and the ``\r`` of ``\r\n``.
+_TEXT = bytes(range(0x20, 0x100)) + b"\t\r"
+
+
 def _header_lines(path: Path, head: bytes, end_marker: bytes | None) -> tuple[list[str], int]:
-    """(``#`` header lines without the ``#``, offset of the binary data)."""
+    """(``#`` header lines without the ``#``, offset of the binary data).
+
+    AEDAT 2.0 (``end_marker`` None) marks no end of its header: it ends at the first line that does
+    not start with ``#``. A data word may start with the byte ``#`` too (0x23: a DAVIS address with
+    raw y 140-143), so a ``#`` followed by non-text bytes before its line's end is data, not header.
+    """
     lines, pos = [], 0
     while pos < len(head) and head[pos : pos + 1] == b"#":
         end = head.find(b"\n", pos)
+        if end_marker is None and head[pos : end if end >= 0 else len(head)].translate(None, _TEXT):
+            break
         if end < 0:
             raise InputError(path, "header line without end: truncated file")
         line = head[pos:end].rstrip(b"\r")
