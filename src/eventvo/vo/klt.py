@@ -5,8 +5,9 @@ voxel grid becomes an *event image*: the sum over its temporal bins of the absol
 (so that an edge looks alike whichever way it moves and whatever its polarity) of the newest grid
 and up to ``accumulate - 1`` before it, Gaussian blurred and scaled to 8 bits. How many grids it
 sums follows the tracks' motion: fewer while they move fast, so that an edge's smear over the
-summed grids, and the lag of its features behind the newest grid, stay within ``smear``. Features are corners of that image (Shi-Tomasi, spread by a minimum
-distance) and are tracked grid to grid with pyramidal Lucas-Kanade (OpenCV), starting from the
+summed grids, and the lag of its features behind the newest grid, stay within ``smear`` of the
+image width. Features are corners of that image (Shi-Tomasi, spread by a minimum distance) and
+are tracked grid to grid with pyramidal Lucas-Kanade (OpenCV), starting from the
 track's last displacement, and kept only while the forward-backward check holds. Consecutive grids
 look alike, so a chain of short steps holds where one alignment across many grids would not.
 But a chain keeps every error a step makes, so each chained position is then refined by aligning
