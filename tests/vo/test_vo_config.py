@@ -19,6 +19,7 @@ def test_paper_defaults():
     assert (c.ba_iterations, c.ba_lambda, c.normalization) == (2, 1e-4, "std")
     # the official tracker's BA and removed-frame rules
     assert (c.ba_rules, c.removed_pose) == ("official", "previous")
+    assert c.keyframe_beta == 0.5  # DEVO's keyframe test: half the full flow, half the translation's
 
 
 def test_per_dataset_presets():
@@ -56,7 +57,8 @@ def test_yaml_overrides_fields(tmp_path):
 @pytest.mark.parametrize("bad", [
     {"patch_lifetime": 0}, {"motion_model": "constant"}, {"normalization": "max"}, {"sampling": "best"},
     {"init_frames": 4}, {"motion_damping": 1.5}, {"removed_pose": "nearest"}, {"ba_rules": "fast"}, {"window_ms": 0},
-    {"patches_per_frame": 2.5}, {"max_step": -1}, {"final_updates": -1},
+    {"patches_per_frame": 2.5}, {"max_step": -1}, {"final_updates": -1}, {"keyframe_beta": 1.5},
+    {"keyframe_beta": -0.1},
 ])
 def test_invalid_values_are_config_errors(bad):
     with pytest.raises(ConfigError):

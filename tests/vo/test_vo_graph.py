@@ -116,3 +116,17 @@ def test_motion_magnitude_averages_both_directions():
     g.remove_edges((g.ii == 3) & (g.jj == 1))
     assert g.motion_magnitude(1, 3) == pytest.approx(mean_flow(1, 3))
     assert g.motion_magnitude(0, 3) is None  # beyond the lifetime
+
+
+def test_motion_magnitude_mixes_full_and_translation_flow_by_beta():
+    g = PatchGraph(capacity=6, patches_per_frame=M, patch_size=P, hidden_dim=0)
+    grow(g, 3, 4)
+    poses, patches, intr = g.state()
+    sel = (g.ii == 1) & (g.jj == 3) | (g.ii == 3) & (g.jj == 1)
+    args = (poses, patches, intr, g.ii[sel], g.jj[sel], g.kk[sel])
+    full, tonly = flow_mag(*args, beta=1.0), flow_mag(*args, beta=0.0)
+    assert not torch.allclose(full, tonly)  # the poses rotate: the two flows differ
+    for beta in (0.0, 0.3, 1.0):
+        expected = g.motion_magnitude(1, 3, 1.0) * beta + g.motion_magnitude(1, 3, 0.0) * (1 - beta)
+        assert g.motion_magnitude(1, 3, beta) == pytest.approx(expected, rel=1e-5)
+    assert g.motion_magnitude(1, 3) == g.motion_magnitude(1, 3, 0.5)

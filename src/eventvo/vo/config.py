@@ -44,6 +44,8 @@ class VOConfig:
         patch_lifetime: a patch is connected to the frames within this many frames of its own.
         keyframe_threshold: mean flow (px, 1/4 resolution) between frames n-5 and n-3 below which
             frame n-4 is removed.
+        keyframe_beta: weight of the full flow in the keyframe test's flow, the rest going to the
+            flow of the translation alone (0.5: DEVO's test; 0: parallax only).
         keyframe_index: the keyframe test looks at frames n-i-1 and n-i+1 and removes n-i.
         removed_pose: final pose of a removed frame, one of :data:`REMOVED_POSES`.
         motion_model: initial pose of a new frame, one of :data:`MOTION_MODELS`.
@@ -90,6 +92,7 @@ class VOConfig:
     optimization_window: int = 10
     patch_lifetime: int = 13
     keyframe_threshold: float = 15.0
+    keyframe_beta: float = 0.5
     keyframe_index: int = 4
     removed_pose: str = "previous"
     motion_model: str = "damped_linear"
@@ -152,6 +155,8 @@ class VOConfig:
         for name in ("keyframe_threshold", "motion_probe_px", "ba_lambda", "min_nonzero", "empty_nonzero"):
             if not getattr(self, name) >= 0:
                 raise ConfigError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if not 0.0 <= self.keyframe_beta <= 1.0:
+            raise ConfigError(f"keyframe_beta must lie in [0, 1], got {self.keyframe_beta}")
         if not 0.0 <= self.motion_damping <= 1.0:
             raise ConfigError(f"motion_damping must lie in [0, 1], got {self.motion_damping}")
         if not self.window_events_per_px >= 0 or not isinstance(self.min_windows, int) or self.min_windows < 0:
@@ -222,6 +227,7 @@ PRESETS: dict[str, VOConfig] = {
         optimization_window=8,
         patch_lifetime=10,
         keyframe_threshold=2.0,
+        keyframe_beta=0.75,
         motion_probe_px=0.25,
         window_events_per_px=0.2,
         window_ms=10.0,

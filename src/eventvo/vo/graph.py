@@ -189,17 +189,18 @@ class PatchGraph:
         coords, _ = transform(poses, patches, intrinsics, ii, jj, kk)
         return coords[0]
 
-    def motion_magnitude(self, i: int, j: int) -> float | None:
+    def motion_magnitude(self, i: int, j: int, beta: float = 0.5) -> float | None:
         """Mean flow (px) between frames ``i`` and ``j`` for the keyframe test: the average of
         the mean flow of ``i``'s patches into ``j`` and of ``j``'s into ``i`` (DEVO's test); one
-        direction alone when the other has no edges, None when neither has."""
+        direction alone when the other has no edges, None when neither has. The flow is
+        ``beta * |full flow| + (1 - beta) * |flow of the translation alone|`` (DEVO: 0.5)."""
         fwd = (self.ii == i) & (self.jj == j)
         bwd = (self.ii == j) & (self.jj == i)
         sel = fwd | bwd
         if not bool(sel.any()):
             return None
         poses, patches, intrinsics = self.state()
-        flow = flow_mag(poses, patches, intrinsics, self.ii[sel], self.jj[sel], self.kk[sel], beta=0.5)[0]
+        flow = flow_mag(poses, patches, intrinsics, self.ii[sel], self.jj[sel], self.kk[sel], beta=beta)[0]
         forward = fwd[sel]
         means = [flow[m].mean() for m in (forward, ~forward) if bool(m.any())]
         return float(sum(means) / len(means))

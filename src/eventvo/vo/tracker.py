@@ -440,7 +440,7 @@ class Tracker:
         ki = cfg.keyframe_index
         i, j = g.n - ki - 1, g.n - ki + 1
         if i >= 0:
-            flow = g.motion_magnitude(i, j)
+            flow = g.motion_magnitude(i, j, cfg.keyframe_beta)
             if flow is not None and flow < cfg.keyframe_threshold:
                 k = g.n - ki
                 self.history.set_removed(g.grids[k], g.poses[k], g.grids[k - 1], g.poses[k - 1],
