@@ -123,3 +123,16 @@ def test_live_frames_and_nothing_known():
         h.add_grid(5)
     with pytest.raises(ValueError, match="bracket"):
         h.set_removed(0, traj.poses[0], 0, traj.poses[0], 0, traj.poses[0])
+
+
+def test_retime_moves_the_newest_grid_back_but_never_past_the_previous_one():
+    h = PoseHistory()
+    h.add_grid(100)
+    h.retime(0, 40)  # the first grid may go anywhere earlier
+    h.add_grid(200)
+    h.retime(1, 30)  # before the previous grid: just after it
+    h.add_grid(300)
+    h.retime(2, 350)  # never later than the grid's own stamp
+    assert h.t == [40, 41, 300]
+    with pytest.raises(ValueError, match="newest"):
+        h.retime(1, 45)

@@ -145,6 +145,51 @@ def test_the_event_image_spans_fewer_grids_while_the_tracks_move_fast(speed, sme
     assert abs(src._motion - speed) < 0.5
 
 
+def test_a_frame_stands_for_the_mean_time_of_the_grids_its_image_sums():
+    # blobs moving 0.5 px per grid, three grids per image: a track's position in grid k is where
+    # the blobs were at about grid k - 1 (the middle of the summed grids), which frame_time gives
+    h, w = 72, 96
+    rng = np.random.default_rng(11)
+    base = rng.random((40, 2)) * [w - 40, h - 30] + 15
+    speed = np.array([0.5, 0.0])  # px per grid
+    stamps = 1000 + 40_000 * np.arange(8)  # µs
+    src = KLTSource(config=KLTConfig(accumulate=3, smear=0.0))
+    src.reset(8, 16, torch.ones(4), (h, w))
+    gen = torch.Generator().manual_seed(0)
+    times = []
+    for k, t in enumerate(stamps):
+        src.extract(blob_voxel(base + k * speed, h, w), int(t), k, gen)
+        times.append(src.frame_time(int(t)))
+    assert times[0] == stamps[0] and times[1] == (stamps[0] + stamps[1]) // 2
+    assert times[2:] == [int(t) for t in stamps[1:-1]]  # equal masses: the middle grid's stamp
+    rows = src._live % src._rows
+    rows = rows[src._born[rows] == 0]
+    assert len(rows) >= 20
+    moved = src._pos[rows, 7, 0] - src._pos[rows, 0, 0]
+    # from grid 0 (an image of one grid) to grid 7 (grids 5-7): 6 grids of motion, not 7
+    shown = (times[7] - times[0]) / 40_000 * speed[0]
+    assert abs(float(np.median(moved)) - shown) < 0.1
+    assert abs(float(np.median(moved)) - 7 * speed[0]) > 0.4
+
+
+def test_the_tracker_gives_each_pose_its_frame_time():
+    class Earlier(KLTSource):
+        def frame_time(self, t_us: int) -> int:
+            # every other grid 30 ms back: before the previous grid's stamp, 20 ms earlier
+            return t_us - 30_000 if (t_us // 20_000) % 2 else t_us
+
+    h, w = 72, 96
+    rng = np.random.default_rng(2)
+    base = rng.random((60, 2)) * [w - 40, h - 30] + 15
+    calib = Calibration(w, h, 60.0, 60.0, w / 2, h / 2)
+    tracker = Tracker(Earlier(), calib, VOConfig(patches_per_frame=16, init_frames=8, motion_probe_px=0.0))
+    stamps = [100_000 + 20_000 * k for k in range(6)]
+    got = [tracker.track(t, blob_voxel(base + k * np.array([0.5, 0.0]), h, w)).t_us for k, t in enumerate(stamps)]
+    # pulled back, but never to or before the previous grid's time
+    assert got == [70_000, 120_000, 120_001, 160_000, 160_001, 200_000]
+    assert list(tracker.history.t) == got
+
+
 @pytest.mark.parametrize("smear", [-0.1, 1.0])
 def test_a_smear_bound_out_of_range_is_a_clear_error(smear):
     with pytest.raises(ConfigError, match="smear"):

@@ -88,6 +88,15 @@ class PoseHistory:
         self.t.append(int(t_us))
         return len(self.t) - 1
 
+    def retime(self, grid: int, t_us: int) -> None:
+        """Give the newest grid the time its pose stands for (a front-end whose image sums
+        earlier grids shows an earlier time than the grid's stamp): after the previous grid's, at
+        most its own."""
+        if grid != len(self.t) - 1:
+            raise ValueError(f"only the newest grid ({len(self.t) - 1}) can be retimed, not {grid}")
+        earliest = self.t[grid - 1] + 1 if grid else t_us
+        self.t[grid] = min(max(int(t_us), earliest), self.t[grid])
+
     def set_absolute(self, grid: int, pose: torch.Tensor | np.ndarray) -> None:
         """Final world-to-camera pose (7,) of a frame."""
         self._absolute[grid] = self._poses.append(_np(pose))

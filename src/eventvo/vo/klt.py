@@ -211,6 +211,7 @@ class KLTSource(UpdateSource):
         self._step = np.zeros((0, 2), np.float32)  # their last displacement, px
         self._grid = -1  # grids extracted since the reset
         self._recent: collections.deque[np.ndarray] = collections.deque(maxlen=cfg.accumulate)
+        self._recent_t: collections.deque[tuple[int, float]] = collections.deque(maxlen=cfg.accumulate)  # (µs, sum |bins|)
         self._span = cfg.accumulate  # grids in the current event image
         self._motion = 0.0  # median displacement of the tracks at the last grid, px
         self._slot_grid = np.full(capacity, -1, np.int64)
@@ -331,7 +332,9 @@ class KLTSource(UpdateSource):
 
     def extract(self, voxel: Tensor, t_us: int, slot: int, generator: torch.Generator) -> Tensor:
         cfg = self.config
-        self._recent.append(voxel.detach().float().cpu().numpy())
+        grid = voxel.detach().float().cpu().numpy()
+        self._recent.append(grid)
+        self._recent_t.append((int(t_us), float(np.abs(grid).sum(dtype=np.float64))))
         self._update_span()
         image = event_image(list(self._recent)[-self._span :], cfg.blur_sigma)
         self._grid += 1
@@ -354,6 +357,17 @@ class KLTSource(UpdateSource):
         self._slot_grid[slot] = self._grid
         self._slot_tracks[slot] = tracks
         return patch_grid(centres, self.patch_size, voxel.device)
+
+    def frame_time(self, t_us: int) -> int:
+        """The mean timestamp of the grids summed into the newest event image, weighted by what
+        each adds to it (the sum of its |bins|): an image of three grids shows an edge about one
+        grid behind the newest, and the chained positions, hence the frame's pose, stand for that
+        time (``t_us`` if :meth:`extract` has not seen a grid)."""
+        summed = list(self._recent_t)[-self._span :]
+        mass = sum(m for _, m in summed)
+        if not summed or not mass > 0:
+            return t_us
+        return int(round(sum(t * m for t, m in summed) / mass))
 
     def update(self, hidden: Tensor, coords: Tensor, edges: Edges) -> tuple[Tensor, Tensor, Tensor]:
         cfg = self.config

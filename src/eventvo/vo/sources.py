@@ -111,6 +111,13 @@ class UpdateSource(ABC):
             sets the depths).
         """
 
+    def frame_time(self, t_us: int) -> int:
+        """The time (µs) that the frame just extracted shows, given its grid's timestamp: the
+        grid's own for a source that sees only that grid (the default); a source whose image sums
+        earlier grids too returns the time its features stand for, which the tracker gives the
+        frame's pose."""
+        return t_us
+
     @abstractmethod
     def update(self, hidden: Tensor, coords: Tensor, edges: Edges) -> tuple[Tensor, Tensor, Tensor]:
         """Flow revisions of a batch of edges.

@@ -67,7 +67,8 @@ class PoseEstimate(NamedTuple):
     """The tracker's answer for one grid.
 
     Attributes:
-        t_us: the grid's timestamp, µs.
+        t_us: the time the pose stands for, µs: the grid's timestamp, or earlier where the
+            front-end's image sums earlier grids too (:meth:`UpdateSource.frame_time`).
         grid: its index among the grids given to the tracker.
         pose: (7,) current camera-to-world estimate (the grid's own frame, or the newest frame's
             pose when the grid did not become a frame).
@@ -220,7 +221,7 @@ class Tracker:
             raise TrackingError(str(exc)) from None
         self.stats.grids += 1
         status = self._track(grid, int(t_us), voxel)
-        return PoseEstimate(int(t_us), grid, self._current_pose(grid), status)
+        return PoseEstimate(self.history.t[grid], grid, self._current_pose(grid), status)
 
     def track_events(self, events: EventArray) -> list[PoseEstimate]:
         """Track a chunk of raw (or undistorted) events, cut into back-to-back windows of
@@ -311,6 +312,7 @@ class Tracker:
         if graph.n >= graph.capacity:
             self._retire(force=True)
         patches = self.source.extract(voxel, t_us, graph.next_slot(), self._generator).clone()
+        self.history.retime(grid, self.source.frame_time(t_us))
         patches[:, 2] = self._initial_depths(patches.shape[0])
         graph.push(grid, self._predict(), patches, self.intrinsics)
         if graph.n > 1 and not self._initialized:
