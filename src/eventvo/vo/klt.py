@@ -210,8 +210,8 @@ class KLTSource(UpdateSource):
         self._live = np.zeros(0, np.int64)  # ids of the live tracks
         self._step = np.zeros((0, 2), np.float32)  # their last displacement, px
         self._grid = -1  # grids extracted since the reset
-        self._recent: collections.deque[np.ndarray] = collections.deque(maxlen=cfg.accumulate)
-        self._recent_t: collections.deque[tuple[int, float]] = collections.deque(maxlen=cfg.accumulate)  # (µs, sum |bins|)
+        # the last grids: (stamp µs, sum of |bins|, (bins, H, W) grid)
+        self._recent: collections.deque[tuple[int, float, np.ndarray]] = collections.deque(maxlen=cfg.accumulate)
         self._span = cfg.accumulate  # grids in the current event image
         self._motion = 0.0  # median displacement of the tracks at the last grid, px
         self._slot_grid = np.full(capacity, -1, np.int64)
@@ -333,10 +333,9 @@ class KLTSource(UpdateSource):
     def extract(self, voxel: Tensor, t_us: int, slot: int, generator: torch.Generator) -> Tensor:
         cfg = self.config
         grid = voxel.detach().float().cpu().numpy()
-        self._recent.append(grid)
-        self._recent_t.append((int(t_us), float(np.abs(grid).sum(dtype=np.float64))))
+        self._recent.append((int(t_us), float(np.abs(grid).sum(dtype=np.float64)), grid))
         self._update_span()
-        image = event_image(list(self._recent)[-self._span :], cfg.blur_sigma)
+        image = event_image([g for _, _, g in self._summed()], cfg.blur_sigma)
         self._grid += 1
         self._pos[:, self._grid % cfg.memory] = np.nan  # the column of the grid `memory` ago
         self._advance(image)
@@ -363,11 +362,15 @@ class KLTSource(UpdateSource):
         each adds to it (the sum of its |bins|): an image of three grids shows an edge about one
         grid behind the newest, and the chained positions, hence the frame's pose, stand for that
         time (``t_us`` if :meth:`extract` has not seen a grid)."""
-        summed = list(self._recent_t)[-self._span :]
-        mass = sum(m for _, m in summed)
-        if not summed or not mass > 0:
+        summed = self._summed()
+        mass = sum(m for _, m, _ in summed)
+        if not mass > 0:
             return t_us
-        return int(round(sum(t * m for t, m in summed) / mass))
+        return int(round(sum(t * m for t, m, _ in summed) / mass))
+
+    def _summed(self) -> list[tuple[int, float, np.ndarray]]:
+        """The grids of the newest event image: the last ``_span`` of :attr:`_recent`."""
+        return list(self._recent)[-self._span :]
 
     def update(self, hidden: Tensor, coords: Tensor, edges: Edges) -> tuple[Tensor, Tensor, Tensor]:
         cfg = self.config
