@@ -90,6 +90,16 @@ def add_hot_pixels(events: EventArray, count: int, rate_hz: float, seed: int = 0
     return EventArray(xs[order], ys[order], t[order], ps[order], events.height, events.width)
 
 
+def vo_config(spec: str, settings: list[str]) -> VOConfig:
+    """The VO preset or YAML ``spec`` with ``FIELD=VALUE`` settings (YAML values) applied, checked
+    like a YAML file's values: an unknown field or a wrong type is a ConfigError."""
+    values = {}
+    for item in settings:
+        field, _, value = item.partition("=")
+        values[field] = yaml.safe_load(value)
+    return from_dict(VOConfig, {**to_dict(load_vo_config(spec)), **values}, source="--set")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("folders", type=Path, nargs="+", help="folders of recordings (or recordings)")
@@ -104,18 +114,13 @@ def main() -> None:
     parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
                         help="change a field of the VO config (repeatable; YAML values)")
     args = parser.parse_args()
-    settings = {}
-    for item in args.set:
-        field, _, value = item.partition("=")
-        settings[field] = yaml.safe_load(value)
     torch.set_num_threads(args.threads)
     print("| recording | ATE [% path] | ATE / identity | R_rmse [deg] | R drift [deg] | failed | grids | grids/s |")
     print("|---|---:|---:|---:|---:|---|---:|---:|")
     ates = []
     for path in recordings(args.folders):
         source, name = default_source()
-        # checked like a YAML file's values: an unknown field or a wrong type is a ConfigError
-        config = from_dict(VOConfig, {**to_dict(load_vo_config(args.config or name)), **settings}, source="--set")
+        config = vo_config(args.config or name, args.set)
         recording = open_recording(path)
         if args.blackout is not None:
             recording = dataclasses.replace(recording, events=blackout(recording.events, args.blackout, 0.6))

@@ -10,7 +10,7 @@ import eventvo
 from eventvo.cli import main
 from eventvo.config import load_yaml, save_yaml
 from eventvo.errors import ConfigError, InputError
-from eventvo.sim import SimConfig, read_sequence, simulate, simulate_many, simulate_sequence
+from eventvo.sim import SimConfig, draw_trajectory, read_sequence, simulate, simulate_many, simulate_sequence
 from eventvo.sim.render import Renderer
 from eventvo.sim.scene import SceneConfig, generate_scene
 from eventvo.sim.sequence import _rngs
@@ -38,6 +38,17 @@ def test_same_seed_same_events_other_seed_other_events(tiny):
         assert getattr(again.events, k).tobytes() == getattr(tiny.events, k).tobytes()
     other = simulate(dataclasses.replace(TINY, seed=5))
     assert len(other.events) != len(tiny.events) or not np.array_equal(other.events.t, tiny.events.t)
+
+
+def test_a_given_trajectory_replaces_the_draw(tiny):
+    drawn = draw_trajectory(TINY)
+    again = simulate(TINY, trajectory=drawn)
+    for k in ("x", "y", "t", "p"):
+        assert getattr(again.events, k).tobytes() == getattr(tiny.events, k).tobytes()
+    still = dataclasses.replace(drawn, rot_amp=np.zeros_like(drawn.rot_amp), pos_amp=np.zeros_like(drawn.pos_amp))
+    held = simulate(TINY, trajectory=still)
+    assert np.allclose(held.groundtruth.poses, held.groundtruth.poses[0], atol=1e-9)
+    assert len(held.events) < len(tiny.events)  # a camera at rest sees only noise events
 
 
 def test_result_is_a_plausible_sequence(tiny):

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 import yaml
 
-from eventvo import ConfigError, InputError
+from eventvo import ConfigError, InputError, TrackingError
 from eventvo.events import Calibration, EventArray, Recording, save_calibration
-from eventvo.vo import VOConfig, camera_of, make_windows, undistorter_for, voxel_stream
+from eventvo.vo import KLTSource, VOConfig, camera_of, make_windows, track_file, undistorter_for, voxel_stream
 from eventvo.vo.pipeline import drop_hot_pixels
 
 CALIB = Calibration(64, 48, 50.0, 50.0, 31.5, 23.5)
@@ -53,6 +53,19 @@ def test_calibration_camera_and_ecd_calib_txt(tmp_path):
     (tmp_path / "calib.txt").write_text("50 51 31.5 23.5 0 0 0 0 0\n")
     # calib.txt has no resolution: the events' sensor size is used
     assert camera_of(rec, calib=tmp_path / "calib.txt") == Calibration(64, 48, 50.0, 51.0, 31.5, 23.5)
+
+
+def test_windows_of_an_event_count_keep_sparse_leading_grids():
+    # 4,000 events over 300 ms: 30 windows of 133 events fill under 2 % of the voxels, DEVO's rule
+    # for leading grids; windows of an event count follow the rule for later grids instead, while
+    # the same grids cut by time still follow DEVO's
+    rec = recording(n=4000)
+    cfg = VOConfig.preset("classical")
+    result = track_file(rec, KLTSource(), cfg)
+    assert result.stats.skipped == 0 and result.stats.grids == 31
+    assert result.stats.grids == len(make_windows(rec, cfg)[0])
+    with pytest.raises(TrackingError, match=r"no usable voxel grid.*< 2 % non-zero voxels"):
+        track_file(rec, KLTSource(), cfg, window_ms=10.0)
 
 
 def test_window_precedence():

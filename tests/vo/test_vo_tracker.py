@@ -56,6 +56,71 @@ def test_oracle_flow_recovers_the_trajectory(forward, oracle_run):
     assert tracker.stats.updates > len(forward.stamps)
 
 
+MIRROR = dataclasses.replace(FAST, init_mirror=True)
+
+
+def test_the_mirror_start_keeps_the_fit_of_exact_flow(forward):
+    tracker = Tracker(forward.oracle(), forward.calib, MIRROR, seed=0)
+    traj, _ = run(tracker, forward.stamps, forward.voxels)
+    m = evaluate(traj, forward.groundtruth).metrics
+    assert m.ate_rmse_m < 0.005 * m.gt_path_length_m, (m.ate_rmse_m, m.gt_path_length_m)
+
+
+def record_init_ba(monkeypatch) -> list:
+    """The (poses, patches) going into and coming out of every BA call (clones)."""
+    real, calls = tracker_module.bundle_adjust, []
+
+    def recording(poses, patches, *args, **kwargs):
+        out = real(poses, patches, *args, **kwargs)
+        calls.append((poses.clone(), patches.clone(), out[0].clone(), out[1].clone()))
+        return out
+
+    monkeypatch.setattr(tracker_module, "bundle_adjust", recording)
+    return calls
+
+
+def initialise(sequence, config, calls) -> Tracker:
+    tracker = Tracker(sequence.oracle(), sequence.calib, config, seed=0)
+    for stamp, voxel in zip(sequence.stamps, sequence.voxels):
+        tracker.track(int(stamp), voxel)
+        if tracker.initialized:
+            return tracker
+    raise AssertionError("never initialised")
+
+
+def test_the_mirror_start_runs_again_from_the_depths_in_reverse_order(forward, monkeypatch):
+    calls = record_init_ba(monkeypatch)
+    initialise(forward, MIRROR, calls)
+    k = MIRROR.init_updates
+    assert len(calls) == 2 * k
+    first_in, first_out, second_in = calls[0], calls[k - 1], calls[k]
+    torch.testing.assert_close(second_in[0], first_in[0])  # the poses back at their start
+    depth = first_out[3][..., 2, :, :]
+    torch.testing.assert_close(second_in[1][..., 2, :, :], depth.min() + depth.max() - depth)
+    torch.testing.assert_close(second_in[1][..., :2, :, :], first_out[3][..., :2, :, :])
+
+
+@pytest.mark.parametrize("turns, costs, second", [
+    ((0.2, 0.05), (1.0, 0.9), True),   # rotates much less and fits better: the second run
+    ((0.2, 0.05), (1.0, 1.0), True),   # as good a fit
+    ((0.2, 0.05), (1.0, 1.1), False),  # rotates much less but fits worse
+    ((0.2, 0.15), (1.0, 0.5), False),  # fits better but rotates only a little less
+    ((0.1, 0.2), (1.0, 0.5), False),   # fits better but rotates more
+])
+def test_the_mirror_start_keeps_the_run_that_rotates_much_less_and_fits_no_worse(forward, monkeypatch, turns,
+                                                                                 costs, second):
+    calls = record_init_ba(monkeypatch)
+    turn, cost = iter(turns), iter(costs)
+    monkeypatch.setattr(Tracker, "_rotation_sum", lambda self: next(turn))
+    monkeypatch.setattr(Tracker, "_revision_cost", lambda self: next(cost))
+    tracker = initialise(forward, MIRROR, calls)
+    k = MIRROR.init_updates
+    kept = calls[2 * k - 1 if second else k - 1]
+    n = tracker.graph.n
+    torch.testing.assert_close(tracker.graph.poses[:n], kept[2][0])
+    torch.testing.assert_close(tracker.graph.patches[: n * tracker.graph.M], kept[3][0])
+
+
 def test_oracle_flow_with_windows_shorter_than_the_initialisation(forward):
     """Optimisation window 5 < 8 initial frames, removal window 6, lifetime 4, 16 patches."""
     cfg = dataclasses.replace(FAST, patches_per_frame=16, removal_window=6, optimization_window=5, patch_lifetime=4)

@@ -35,7 +35,7 @@ from ..trajectory import Trajectory
 from .esim import SensorConfig, StepConfig, StepLog, simulate_events
 from .render import Renderer
 from .scene import SceneConfig, generate_scene
-from .trajectories import PRESETS, sample_trajectory
+from .trajectories import PRESETS, CameraTrajectory, sample_trajectory
 
 OUTPUT_FORMATS = ("h5", "ecd", "both")
 #: HDF5 compressions of :func:`eventvo.events.formats.write_h5` (depth maps use gzip whenever one is set).
@@ -150,24 +150,35 @@ class SimResult:
     steps: StepLog
 
 
+def draw_trajectory(config: SimConfig) -> CameraTrajectory:
+    """The trajectory :func:`simulate` draws for ``config`` (to be modified and passed back)."""
+    scene_rng, traj_rng, _ = _rngs(config.seed)
+    scene = generate_scene(config.scene, scene_rng, config.duration_s)
+    return sample_trajectory(config.preset, scene, config.calibration(), config.duration_s, traj_rng)
+
+
 def _rngs(seed: int) -> list[np.random.Generator]:
     """Independent streams for scene, trajectory and sensor, so that changing one part of the
     config (say the noise) leaves the others as they were."""
     return [np.random.default_rng(s) for s in np.random.SeedSequence(seed).spawn(3)]
 
 
-def simulate(config: SimConfig, progress: Callable[[int], None] | None = None) -> SimResult:
-    """Simulate one sequence in memory (deterministic in ``config``).
+def simulate(config: SimConfig, progress: Callable[[int], None] | None = None,
+             trajectory: CameraTrajectory | None = None) -> SimResult:
+    """Simulate one sequence in memory (deterministic in ``config`` and ``trajectory``).
 
     Args:
         progress: called with the simulated time reached, µs, after each render step.
+        trajectory: the camera's path instead of the preset's random draw (the scene and the
+            sensor are still drawn from ``config.seed``); see :func:`draw_trajectory`.
     """
     from .. import __version__
 
     scene_rng, traj_rng, sensor_rng = _rngs(config.seed)
     calib = config.calibration()
     scene = generate_scene(config.scene, scene_rng, config.duration_s)
-    traj = sample_trajectory(config.preset, scene, calib, config.duration_s, traj_rng)
+    traj = sample_trajectory(config.preset, scene, calib, config.duration_s, traj_rng) if trajectory is None \
+        else trajectory
     params = config.sensor.sample(sensor_rng)
     renderer = Renderer(scene, calib, config.supersample, params.log_eps)
     t_end = int(round(config.duration_s * 1e6))

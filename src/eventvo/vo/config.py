@@ -52,6 +52,11 @@ class VOConfig:
         motion_damping: factor on the last relative motion in the damped linear model.
         init_frames: frames collected before the first optimisation.
         init_updates: updates (each followed by BA) run once ``init_frames`` are collected.
+        init_mirror: run the first optimisation a second time, from the first run's inverse
+            depths in reverse order, and keep the second run when its poses rotate less and its
+            flow revisions are no larger (a translation, and a larger rotation with the camera
+            moving the other way and the depths reversed, explain a short start's flow about
+            equally well; docs/design.md, "Default front-end").
         motion_probe_px: before initialisation, a frame is kept only if the median predicted flow
             of the previous frame's patches into it exceeds this (px, 1/4 resolution).
         depth_init_frames: after initialisation, a new frame's patch inverse depths start at the
@@ -118,6 +123,7 @@ class VOConfig:
     min_windows: int = 0
     window_scale: float = 1.0
     hot_pixel_ratio: float = 0.0
+    init_mirror: bool = False
 
     def __post_init__(self) -> None:
         positive = ("patches_per_frame", "removal_window", "optimization_window", "patch_lifetime",
@@ -235,6 +241,7 @@ PRESETS: dict[str, VOConfig] = {
         removed_pose="neighbours",
         ba_rules="training",
         hot_pixel_ratio=10.0,
+        init_mirror=True,
     ),
 }
 

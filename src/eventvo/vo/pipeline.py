@@ -6,8 +6,10 @@ order of precedence: ``window_events`` events each, ``window_ms`` back-to-back, 
 ``window_ms`` at the mean event rate, and at most a ``min_windows``-th of the recording's events:
 the feature-track front-end's windows, which follow the motion rather than the camera's frame
 rate), the input's image timestamps (``[t_img, t_img + scale * mean interval)``, as the paper's
-loaders), else the config's ``window_ms``. Voxel grids are made one window at a time, so memory
-does not grow with the number of windows.
+loaders), else the config's ``window_ms``. Windows of an event count hold the same number of
+events each, so the tracker's rule for leading grids (``min_nonzero``, DEVO's 2 %, meant for a quiet
+start of fixed-length windows) gives way to its rule for later grids (``empty_nonzero``). Voxel
+grids are made one window at a time, so memory does not grow with the number of windows.
 """
 
 from __future__ import annotations
@@ -117,6 +119,11 @@ def camera_of(recording: Recording, calib: str | Path | None = None, intrinsics:
     return recording.calibration
 
 
+def by_event_count(config: VOConfig, window_ms: float | None = None, window_events: int | None = None) -> bool:
+    """Whether :func:`make_windows` cuts the recording into windows of an event count."""
+    return window_events is not None or (window_ms is None and config.window_events_per_px > 0)
+
+
 def make_windows(recording: Recording, config: VOConfig, window_ms: float | None = None,
                  window_events: int | None = None) -> tuple[Windows, str]:
     """The windows over the recording's events and a description (see the module docstring).
@@ -131,7 +138,7 @@ def make_windows(recording: Recording, config: VOConfig, window_ms: float | None
     stamps = recording.image_timestamps
     if window_events is not None:
         windows, described = fixed_count(ev, int(window_events)), f"{window_events} events each"
-    elif window_ms is None and config.window_events_per_px > 0:
+    elif by_event_count(config, window_ms, window_events):
         n = int(round(config.window_events_per_px * ev.width * ev.height))
         # at the recording's mean event rate, no window shorter than window_ms
         span_us = max(int(ev.t[-1]) - int(ev.t[0]), 1)
@@ -256,6 +263,12 @@ def track_file(
     pinhole = undistorter.pinhole if undistorter is not None else cam
     recording, hot = drop_hot_pixels(recording, config.hot_pixel_ratio)
     windows, described = make_windows(recording, config, window_ms, window_events)
+    if by_event_count(config, window_ms, window_events):
+        # Windows of an event count hold the same number of events each, so DEVO's rule for
+        # leading grids (meant for a quiet start of fixed-length windows) would keep every grid
+        # or none: a short clip cut into min_windows windows kept none. They are judged like
+        # later grids instead.
+        config = dataclasses.replace(config, min_nonzero=min(config.min_nonzero, config.empty_nonzero))
     if hot:
         described += f"; the events of {hot} hot pixel{'s' if hot > 1 else ''} left out"
     if len(windows) == 0:
@@ -266,5 +279,5 @@ def track_file(
     return track_windows(tracker, recording, windows, described, undistorter, progress=progress)
 
 
-__all__ = ["RunResult", "camera_of", "check_camera_options", "check_window_options", "drop_hot_pixels", "make_windows",
-           "track_file", "track_windows", "voxel_stream"]
+__all__ = ["RunResult", "by_event_count", "camera_of", "check_camera_options", "check_window_options",
+           "drop_hot_pixels", "make_windows", "track_file", "track_windows", "voxel_stream"]

@@ -12,7 +12,8 @@ Per voxel grid (:meth:`Tracker.track`):
    those patches a positive weight, the frames collected so far are let go and the collection
    starts again from the new frame;
 4. forward and backward edges within the patch lifetime are added; once ``init_frames`` frames are
-   collected, ``init_updates`` updates run; afterwards one update (flow revisions + BA over the
+   collected, ``init_updates`` updates run (with ``init_mirror``, a second run from the depths in
+   reverse order, and the fit that rotates less is kept); afterwards one update (flow revisions + BA over the
    optimisation window) and the keyframe test per frame, then edges older than the removal window
    are dropped and frames no edge refers to leave the window.
 
@@ -41,7 +42,7 @@ from ..events.container import EventArray
 from ..events.undistort import Undistorter, new_pinhole, pinhole_voxel_grid
 from ..events.voxel import nonzero_counts, normalize_voxels
 from ..events.windows import fixed_duration
-from ..geometry.lie import se3_identity, se3_inverse
+from ..geometry.lie import quat_conjugate, quat_multiply, se3_identity, se3_inverse, so3_log
 from ..memory import RowBuffer
 from ..model.encoders import feature_size
 from ..model.network import DEVONet
@@ -53,6 +54,13 @@ from .motion import predict_pose
 from .sources import NetworkSource, UpdateSource
 
 _log = logging.getLogger("eventvo.vo")
+
+#: With ``init_mirror``, the second run of the first optimisation is kept only if its poses rotate
+#: less than this share of the first run's rotation: a mirror solution rotates more than the true
+#: one by at least the largest translational flow, while two runs into the same basin differ by a
+#: few tenths (on the simulated tuning sequences the second run rotated 0.76-1.0 times as much when
+#: it rotated less, on the real slider clip 0.20-0.44 times when it was the true solution).
+MIRROR_ROTATION = 0.5
 
 #: What happened to a grid: ``initializing`` (kept, before initialisation), ``tracking`` (kept and
 #: optimised), ``dropped`` (failed the motion probe), ``skipped`` (too few events), ``invalid``
@@ -258,7 +266,7 @@ class Tracker:
         if traj is None:
             raise TrackingError(
                 f"no usable voxel grid among {self.stats.grids}: {self.stats.skipped} had too few events "
-                f"(< {self.config.min_nonzero:.0%} non-zero voxels) and {self.stats.invalid} non-finite values"
+                f"(< {100 * self.config.min_nonzero:g} % non-zero voxels) and {self.stats.invalid} non-finite values"
             )
         if not np.isfinite(traj.poses).all():
             raise TrackingError("the trajectory has non-finite poses (a bug: please report it with the input)")
@@ -333,14 +341,63 @@ class Tracker:
             if graph.n < cfg.init_frames:
                 return "initializing"
             self._initialized = self.stats.initialized = True
-            for _ in range(cfg.init_updates):
-                if not self._update(grid, t_us, everything=True):
-                    break
+            self._initialise(grid, t_us)
         else:
             if self._update(grid, t_us):
                 self._keyframe()
         self._retire()
         return "tracking" if self._initialized else "initializing"
+
+    def _initialise(self, grid: int, t_us: int) -> None:
+        """The first optimisation of the collected frames: ``init_updates`` updates from the
+        motion model's poses and random depths; with ``init_mirror``, a second run from the first
+        one's depths in reverse order (the poses back at their start), kept when its poses rotate
+        less than :data:`MIRROR_ROTATION` times as much and its mean weighted squared revision is
+        no larger.
+
+        Why: over a short start with a narrow field of view, a translation and a rotation
+        explain the flow about equally well. A patch's flow is about ``a + b * d`` (``a`` from
+        the rotation, ``b * d`` from the translation and the inverse depth ``d``), and so is
+        ``a' - b' * d'`` with ``d' = (a' - a - b * d) / b'``: the camera moving the other way, the
+        depths' order reversed, and a rotation ``a' >= a + b * max(d)`` larger than the truth's
+        by at least the largest translational flow. Random depths start BA in either basin;
+        depths in reverse order start it in the other one, and only the second-order effects
+        of the field of view tell the two apart, too weakly over a few pixels of flow. Of two
+        fits about as good, the one that rotates much less is the true one."""
+        cfg, g = self.config, self.graph
+        start = (g.poses[: g.n].clone(), g.hidden.clone()) if cfg.init_mirror else None
+        if not self._init_updates(grid, t_us) or start is None:
+            return
+        first = (g.poses[: g.n].clone(), g.patches[: g.m].clone(), g.hidden.clone())
+        cost, turn = self._revision_cost(), self._rotation_sum()
+        depth = g.patches[: g.m, 2]
+        g.poses[: g.n], g.hidden = start
+        g.patches[: g.m, 2] = depth.min() + depth.max() - depth
+        if not self._init_updates(grid, t_us):
+            return
+        if not (self._rotation_sum() < MIRROR_ROTATION * turn and self._revision_cost() <= cost):
+            g.poses[: g.n], g.patches[: g.m], g.hidden = first
+
+    def _init_updates(self, grid: int, t_us: int) -> bool:
+        """``init_updates`` updates over every frame but the first; False if tracking was
+        re-initialised on the way."""
+        for _ in range(self.config.init_updates):
+            if not self._update(grid, t_us, everything=True):
+                return False
+        return True
+
+    def _revision_cost(self) -> float:
+        """Mean weighted squared flow revision (px², 1/4 resolution) of the window's edges."""
+        g = self.graph
+        _, delta, weight = self.source.update(g.hidden, g.reproject(), g.edges())
+        return float((weight * delta.square()).sum() / weight.sum().clamp(min=1e-12))
+
+    def _rotation_sum(self) -> float:
+        """Summed rotation angle (rad) of the window's frames relative to its first."""
+        g = self.graph
+        q = g.poses[: g.n, 3:]
+        relative = quat_multiply(q, quat_conjugate(q[:1]).expand_as(q))
+        return float(so3_log(relative).norm(dim=-1).sum())
 
     def _initial_depths(self, count: int) -> Tensor:
         """(count, 1, 1) inverse depths of a new frame's patches: uniform in [0, 1) before
