@@ -34,7 +34,7 @@ from ..fileio import atomic_path
 from ..trajectory import Trajectory
 from .esim import SensorConfig, StepConfig, StepLog, simulate_events
 from .render import Renderer
-from .scene import SceneConfig, generate_scene
+from .scene import Scene, SceneConfig, generate_scene
 from .trajectories import PRESETS, CameraTrajectory, sample_trajectory
 
 OUTPUT_FORMATS = ("h5", "ecd", "both")
@@ -152,9 +152,18 @@ class SimResult:
 
 def draw_trajectory(config: SimConfig) -> CameraTrajectory:
     """The trajectory :func:`simulate` draws for ``config`` (to be modified and passed back)."""
-    scene_rng, traj_rng, _ = _rngs(config.seed)
+    return _draw(config)[1]
+
+
+def _draw(config: SimConfig, trajectory: CameraTrajectory | None = None
+          ) -> tuple[Scene, CameraTrajectory, np.random.Generator]:
+    """The scene, the trajectory (``trajectory`` if given, else the preset's draw) and the sensor's
+    random stream of ``config``."""
+    scene_rng, traj_rng, sensor_rng = _rngs(config.seed)
     scene = generate_scene(config.scene, scene_rng, config.duration_s)
-    return sample_trajectory(config.preset, scene, config.calibration(), config.duration_s, traj_rng)
+    if trajectory is None:
+        trajectory = sample_trajectory(config.preset, scene, config.calibration(), config.duration_s, traj_rng)
+    return scene, trajectory, sensor_rng
 
 
 def _rngs(seed: int) -> list[np.random.Generator]:
@@ -174,11 +183,8 @@ def simulate(config: SimConfig, progress: Callable[[int], None] | None = None,
     """
     from .. import __version__
 
-    scene_rng, traj_rng, sensor_rng = _rngs(config.seed)
     calib = config.calibration()
-    scene = generate_scene(config.scene, scene_rng, config.duration_s)
-    traj = sample_trajectory(config.preset, scene, calib, config.duration_s, traj_rng) if trajectory is None \
-        else trajectory
+    scene, traj, sensor_rng = _draw(config, trajectory)
     params = config.sensor.sample(sensor_rng)
     renderer = Renderer(scene, calib, config.supersample, params.log_eps)
     t_end = int(round(config.duration_s * 1e6))

@@ -53,8 +53,9 @@ class VOConfig:
         init_frames: frames collected before the first optimisation.
         init_updates: updates (each followed by BA) run once ``init_frames`` are collected.
         init_mirror: run the first optimisation a second time, from the first run's inverse
-            depths in reverse order, and keep the second run when its poses rotate less and its
-            flow revisions are no larger (a translation, and a larger rotation with the camera
+            depths in reverse order, and keep the second run when its poses rotate less than
+            half as much (:data:`~eventvo.vo.tracker.MIRROR_ROTATION`) and its flow revisions are
+            no larger (a translation, and a larger rotation with the camera
             moving the other way and the depths reversed, explain a short start's flow about
             equally well; docs/design.md, "Default front-end").
         motion_probe_px: before initialisation, a frame is kept only if the median predicted flow
