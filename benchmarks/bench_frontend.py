@@ -4,6 +4,7 @@
     python benchmarks/bench_frontend.py data/val --config classical --window-ms 50
     python benchmarks/bench_frontend.py data/heldout/fast_handheld_009000.h5 --blackout 2.5
     python benchmarks/bench_frontend.py data/heldout --hot-pixels 30 --set hot_pixel_ratio=0
+    python benchmarks/bench_frontend.py data/heldout --noise-hz 1
 
 Every ``*.h5`` file and every folder with an ``events.txt`` under the given folder(s) is tracked
 with :func:`eventvo.vo.track_file` exactly as the plain ``eventvo run FILE`` does (the
@@ -17,7 +18,9 @@ recording's start (a sensor blackout) before tracking, and also reports whether 
 ``--hot-pixels N`` adds N hot pixels (random places, each firing at ``--hot-hz`` with random
 polarity through the whole recording, as a real sensor's do) before tracking; ``--set
 FIELD=VALUE`` changes a field of the VO config (``hot_pixel_ratio=0`` switches off the filter that
-``eventvo run`` applies against them).
+``eventvo run`` applies against them). ``--noise-hz R`` adds background activity: events at
+uniformly random pixels and times, random polarity, R per pixel per second (a real sensor's
+shot noise and leak).
 """
 
 from __future__ import annotations
@@ -37,7 +40,7 @@ from eventvo.events import EventArray
 from eventvo.events.formats import open_recording
 from eventvo.rigid import quat_to_matrix
 from eventvo.trajectory import Trajectory
-from eventvo.vo import VOConfig, default_source, load_vo_config, track_file
+from eventvo.vo import UpdateSource, VOConfig, default_source, load_vo_config, track_file
 
 
 def rotation_drift_deg(est: Trajectory, gt: Trajectory) -> float:
@@ -90,6 +93,21 @@ def add_hot_pixels(events: EventArray, count: int, rate_hz: float, seed: int = 0
     return EventArray(xs[order], ys[order], t[order], ps[order], events.height, events.width)
 
 
+def add_noise(events: EventArray, rate_hz: float, seed: int = 0) -> EventArray:
+    """The events with background activity added: ``rate_hz`` events per pixel per second at
+    uniformly random pixels and times over the recording's span, random polarity (a stable sort
+    keeps the recording's own order)."""
+    rng = np.random.default_rng(seed)
+    t0, t1 = int(events.t[0]), int(events.t[-1])
+    n = int(rng.poisson(rate_hz * events.width * events.height * (t1 - t0) * 1e-6))
+    t = np.concatenate([events.t, rng.integers(t0, t1 + 1, n)])
+    order = np.argsort(t, kind="stable")
+    xs = np.concatenate([events.x, rng.integers(0, events.width, n).astype(events.x.dtype)])
+    ys = np.concatenate([events.y, rng.integers(0, events.height, n).astype(events.y.dtype)])
+    ps = np.concatenate([events.p, rng.choice(np.array([-1, 1], events.p.dtype), n)])
+    return EventArray(xs[order], ys[order], t[order], ps[order], events.height, events.width)
+
+
 def vo_config(spec: str, settings: list[str]) -> VOConfig:
     """The VO preset or YAML ``spec`` with ``FIELD=VALUE`` settings (YAML values) applied, checked
     like a YAML file's values: an unknown field or a wrong type is a ConfigError."""
@@ -98,6 +116,18 @@ def vo_config(spec: str, settings: list[str]) -> VOConfig:
         field, _, value = item.partition("=")
         values[field] = yaml.safe_load(value)
     return from_dict(VOConfig, {**to_dict(load_vo_config(spec)), **values}, source="--set")
+
+
+def add_set_argument(parser: argparse.ArgumentParser) -> None:
+    """The ``--set FIELD=VALUE`` option of the benchmarks that track as ``eventvo run`` does."""
+    parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
+                        help="change a field of the VO config (repeatable; YAML values)")
+
+
+def default_front_end(settings: list[str]) -> tuple[UpdateSource, VOConfig]:
+    """``eventvo run``'s default source and its config with ``FIELD=VALUE`` settings applied."""
+    source, preset = default_source()
+    return source, vo_config(preset, settings)
 
 
 def main() -> None:
@@ -111,8 +141,9 @@ def main() -> None:
                         help="remove the events of [S, S + 0.6) s after the start before tracking")
     parser.add_argument("--hot-pixels", type=int, default=0, metavar="N", help="add N hot pixels before tracking")
     parser.add_argument("--hot-hz", type=float, default=1000.0, help="event rate of each added hot pixel, Hz")
-    parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
-                        help="change a field of the VO config (repeatable; YAML values)")
+    parser.add_argument("--noise-hz", type=float, default=0.0, metavar="R",
+                        help="add background activity, R events per pixel per second, before tracking")
+    add_set_argument(parser)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
     print("| recording | ATE [% path] | ATE / identity | R_rmse [deg] | R drift [deg] | failed | grids | grids/s |")
@@ -127,6 +158,8 @@ def main() -> None:
         if args.hot_pixels:
             recording = dataclasses.replace(recording, events=add_hot_pixels(recording.events, args.hot_pixels,
                                                                               args.hot_hz, args.seed))
+        if args.noise_hz:
+            recording = dataclasses.replace(recording, events=add_noise(recording.events, args.noise_hz, args.seed))
         start = time.perf_counter()
         result = track_file(recording, source, config, window_ms=args.window_ms, seed=args.seed)
         wall = time.perf_counter() - start

@@ -24,11 +24,12 @@ import dataclasses
 from pathlib import Path
 
 import numpy as np
-from bench_frontend import vo_config
+import torch
+from bench_frontend import add_set_argument, default_front_end
 
 from eventvo.eval import evaluate
 from eventvo.sim import SimConfig, draw_trajectory, simulate, write_sequence
-from eventvo.vo import default_source, track_file
+from eventvo.vo import track_file
 
 #: Frequency of the sinusoid that makes the slide, Hz (low: nearly straight over a clip).
 SLIDE_HZ = 0.05
@@ -54,11 +55,10 @@ def main() -> None:
     parser.add_argument("--duration", type=float, default=0.3, help="clip length, s")
     parser.add_argument("--speed", type=float, default=1.5, help="slide speed, m/s")
     parser.add_argument("--out", type=Path, default=Path("data/slide"), help="folder for the clips (reused)")
-    parser.add_argument("--set", action="append", default=[], metavar="FIELD=VALUE",
-                        help="change a field of the VO config (repeatable; YAML values)")
+    add_set_argument(parser)
     args = parser.parse_args()
-    source, preset = default_source()
-    config = vo_config(preset, args.set)
+    torch.set_num_threads(1)  # as eventvo run tracks
+    source, config = default_front_end(args.set)
     args.out.mkdir(parents=True, exist_ok=True)
     print("| clip | events | runs along +x | x-components, patch seeds 0-7 | median ATE [% path] |")
     print("|---|---:|---:|---|---:|")
