@@ -5,6 +5,7 @@
     python benchmarks/bench_frontend.py data/heldout/fast_handheld_009000.h5 --blackout 2.5
     python benchmarks/bench_frontend.py data/heldout --hot-pixels 30 --set hot_pixel_ratio=0
     python benchmarks/bench_frontend.py data/heldout --noise-hz 1
+    python benchmarks/bench_frontend.py data/heldout --first-events 50000
 
 Every ``*.h5`` file and every folder with an ``events.txt`` under the given folder(s) is tracked
 with :func:`eventvo.vo.track_file` exactly as the plain ``eventvo run FILE`` does (the
@@ -20,7 +21,9 @@ polarity through the whole recording, as a real sensor's do) before tracking; ``
 FIELD=VALUE`` changes a field of the VO config (``hot_pixel_ratio=0`` switches off the filter that
 ``eventvo run`` applies against them). ``--noise-hz R`` adds background activity: events at
 uniformly random pixels and times, random polarity, R per pixel per second (a real sensor's
-shot noise and leak).
+shot noise and leak). ``--first-events N`` keeps only the first N events of each recording (a
+clip as short as the first 50k events of a real recording), judged as ``eventvo run`` judges a
+recording cut from a longer sequence: on the ground truth over its own time span.
 """
 
 from __future__ import annotations
@@ -143,6 +146,8 @@ def main() -> None:
     parser.add_argument("--hot-hz", type=float, default=1000.0, help="event rate of each added hot pixel, Hz")
     parser.add_argument("--noise-hz", type=float, default=0.0, metavar="R",
                         help="add background activity, R events per pixel per second, before tracking")
+    parser.add_argument("--first-events", type=int, default=None, metavar="N",
+                        help="track only the first N events of each recording")
     add_set_argument(parser)
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
@@ -158,19 +163,24 @@ def main() -> None:
         if args.hot_pixels:
             recording = dataclasses.replace(recording, events=add_hot_pixels(recording.events, args.hot_pixels,
                                                                               args.hot_hz, args.seed))
+        groundtruth = recording.groundtruth
+        if args.first_events is not None:
+            events = recording.events.slice_index(0, min(args.first_events, len(recording.events)))
+            recording = dataclasses.replace(recording, events=events)
+            groundtruth = groundtruth.during(events.t_start, events.t_end)
         if args.noise_hz:
             recording = dataclasses.replace(recording, events=add_noise(recording.events, args.noise_hz, args.seed))
         start = time.perf_counter()
         result = track_file(recording, source, config, window_ms=args.window_ms, seed=args.seed)
         wall = time.perf_counter() - start
-        m = evaluate(result.trajectory, result.recording.groundtruth, lost=result.stats.lost).metrics
+        m = evaluate(result.trajectory, groundtruth, lost=result.stats.lost).metrics
         ate = "--" if m.ate_path_pct is None else f"{m.ate_path_pct:.2f}"
         ratio = "--" if not m.identity_ate_m or m.ate_rmse_m is None else f"{m.ate_rmse_m / m.identity_ate_m:.3f}"
         rot = "--" if m.rot_rmse_deg is None else f"{m.rot_rmse_deg:.2f}"
         if m.ate_path_pct is not None:
             ates.append(m.ate_path_pct)
         finite = "" if args.blackout is None else f" all poses finite: {bool(np.isfinite(result.trajectory.poses).all())} |"
-        drift = rotation_drift_deg(result.trajectory, result.recording.groundtruth)
+        drift = rotation_drift_deg(result.trajectory, groundtruth)
         print(f"| {path.stem if path.is_file() else path.name} | {ate} | {ratio} | {rot} | {drift:.2f} | "
               f"{'yes' if m.failed else 'no'} | "
               f"{result.stats.grids} | {result.stats.grids / wall:.1f} |{finite}", flush=True)

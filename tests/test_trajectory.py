@@ -51,6 +51,19 @@ def test_interpolate_linear_and_clamped():
     assert tr.path_length() == pytest.approx(2.0)
 
 
+def test_during_spans_the_samples_that_interpolate_the_span():
+    t = np.arange(10) * 100_000
+    tr = Trajectory.from_arrays(t, np.tile([0, 0, 0, 0, 0, 0, 1.0], (10, 1)))
+    # brute force: the samples inside [a, b], plus the last one at or before a and the first one
+    # at or after b
+    for a, b in [(250_000, 420_000), (200_000, 400_000), (0, 900_000), (-50, 2_000_000), (310_000, 320_000)]:
+        inside = np.flatnonzero((t >= a) & (t <= b))
+        before, after = np.flatnonzero(t <= a), np.flatnonzero(t >= b)
+        want = sorted(set(inside) | set(before[-1:]) | set(after[:1]))
+        np.testing.assert_array_equal(tr.during(a, b).t, t[want])
+    assert tr.during(5_000_000, 6_000_000) is tr  # nothing left: the whole trajectory
+
+
 def test_tum_round_trip(tmp_path):
     t = np.arange(10) * 33_333 + 1_500_000_000_000_000 // 1000
     poses = np.concatenate([np.random.default_rng(3).normal(size=(10, 3)), random_quats(10)], 1)

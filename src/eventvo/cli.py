@@ -583,18 +583,6 @@ def _not_initialised(stats, config, events, windows: str) -> str:
     return "tracking never initialised (every pose is the first one): " + ("; ".join(why) or "too little motion")
 
 
-def _ground_truth_during(gt, events):
-    """The ground-truth samples over the events' time span, with one more on each side (so that the
-    first and last windows interpolate): a recording cut from a longer sequence is judged on its part."""
-    import numpy as np
-
-    from .trajectory import Trajectory
-
-    i = max(int(np.searchsorted(gt.t, events.t_start, "right")) - 1, 0)
-    j = min(int(np.searchsorted(gt.t, events.t_end, "left")) + 1, len(gt))
-    return Trajectory(gt.t[i:j], gt.poses[i:j]) if j - i >= 2 else gt
-
-
 def _report_run(result, config, out: str, plot: str | None, ply: str | None, title: str) -> bool:
     """Write the outputs of a run (trajectory, plot, point cloud) and print its summary and metrics;
     True when tracking initialised and the evaluation (if there is ground truth) did not fail."""
@@ -608,7 +596,9 @@ def _report_run(result, config, out: str, plot: str | None, ply: str | None, tit
     if gt is not None:
         from .eval import evaluate
 
-        evaluation = evaluate(result.trajectory, _ground_truth_during(gt, result.recording.events))
+        events = result.recording.events
+        # a recording cut from a longer sequence is judged on its part
+        evaluation = evaluate(result.trajectory, gt.during(events.t_start, events.t_end))
     write_tum(result.trajectory, out)
     if plot:
         if evaluation is not None:

@@ -69,6 +69,14 @@ class Trajectory:
         q = slerp(self.quaternions[i], self.quaternions[i + 1], a)
         return np.concatenate([pos, q], axis=1)
 
+    def during(self, t_start_us: int, t_end_us: int) -> "Trajectory":
+        """The samples from the last at or before ``t_start`` to the first at or after ``t_end``
+        (µs), so that poses over the whole span interpolate (a recording cut from a longer
+        sequence is judged on its part); the whole trajectory when fewer than two would remain."""
+        i = max(int(np.searchsorted(self.t, t_start_us, "right")) - 1, 0)
+        j = min(int(np.searchsorted(self.t, t_end_us, "left")) + 1, len(self))
+        return Trajectory(self.t[i:j], self.poses[i:j]) if j - i >= 2 else self
+
     @classmethod
     def from_arrays(cls, t_us: np.ndarray, poses: np.ndarray, source: str | None = None) -> "Trajectory":
         """Validated construction: sorts by time, drops exact duplicate stamps, normalises quaternions."""

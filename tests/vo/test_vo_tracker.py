@@ -56,6 +56,23 @@ def test_oracle_flow_recovers_the_trajectory(forward, oracle_run):
     assert tracker.stats.updates > len(forward.stamps)
 
 
+@pytest.mark.parametrize("least", [0, 2, 6, 7])
+def test_a_stream_that_ends_before_init_frames_is_tracked_from_the_frames_it_has(forward, least):
+    # 6 frames of the 8 DEVO collects before its first optimisation: with init_min_frames <= 6 the
+    # tracker optimises them when the stream ends (exact flow: the true poses); without it (0), or
+    # when it asks for more, it never starts and every pose is the first
+    config = dataclasses.replace(FAST, motion_probe_px=0.0, init_min_frames=least)
+    tracker = Tracker(forward.oracle(), forward.calib, config, seed=0)
+    traj, statuses = run(tracker, forward.stamps[:6], forward.voxels[:6])
+    assert statuses == ["initializing"] * 6 and tracker.stats.frames == 6
+    assert tracker.stats.initialized == (0 < least <= 6)
+    if not tracker.stats.initialized:
+        np.testing.assert_array_equal(traj.poses, np.tile(traj.poses[:1], (6, 1)))
+        return
+    m = evaluate(traj, forward.groundtruth).metrics
+    assert m.n_matched == 6 and m.ate_rmse_m < 1e-3 * m.gt_path_length_m, (m.ate_rmse_m, m.gt_path_length_m)
+
+
 MIRROR = dataclasses.replace(FAST, init_mirror=True)
 
 

@@ -52,6 +52,9 @@ class VOConfig:
         motion_damping: factor on the last relative motion in the damped linear model.
         init_frames: frames collected before the first optimisation.
         init_updates: updates (each followed by BA) run once ``init_frames`` are collected.
+        init_min_frames: when the stream ends before ``init_frames`` frames are collected, the
+            first optimisation runs on the frames collected if they are at least this many (0:
+            never, as the official tracker: a short clip of little motion then ends untracked).
         init_mirror: run the first optimisation a second time, from the first run's inverse
             depths in reverse order, and keep the second run when its poses rotate less than
             half as much (:data:`~eventvo.vo.tracker.MIRROR_ROTATION`) and its flow revisions are
@@ -105,6 +108,7 @@ class VOConfig:
     motion_damping: float = 0.5
     init_frames: int = 8
     init_updates: int = 12
+    init_min_frames: int = 0
     motion_probe_px: float = 2.0
     depth_init_frames: int = 3
     ba_iterations: int = 2
@@ -133,6 +137,10 @@ class VOConfig:
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
                 raise ConfigError(f"{name} must be a positive integer, got {value!r}")
+        if self.init_min_frames == 1 or not 0 <= self.init_min_frames <= self.init_frames:
+            raise ConfigError(
+                f"init_min_frames must be 0 (off) or 2..init_frames ({self.init_frames}), got {self.init_min_frames}"
+            )
         for name in ("init_updates", "final_updates"):
             if getattr(self, name) < 0:
                 raise ConfigError(f"{name} must be >= 0, got {getattr(self, name)}")
@@ -210,7 +218,8 @@ _PAPER = VOConfig()
 #: the setting of the feature-track front-end that needs no weights
 #: (:class:`~eventvo.vo.klt.KLTSource`): windows of 0.2 events per pixel (at least 10 ms at the
 #: mean event rate, at least 30 per recording), keyframes kept from 2 px of flow, a motion probe of 0.25 px (a
-#: short clip of slow motion must still collect its initial frames), with the training BA rules and
+#: short clip of slow motion must still collect its initial frames; one that ends with fewer than
+#: ``init_frames`` frames is tracked from those it has, two at least), with the training BA rules and
 #: removed frames between both neighbours, the rules its accuracy was measured with.
 PRESETS: dict[str, VOConfig] = {
     "paper": _PAPER,
@@ -243,6 +252,7 @@ PRESETS: dict[str, VOConfig] = {
         ba_rules="training",
         hot_pixel_ratio=10.0,
         init_mirror=True,
+        init_min_frames=2,
     ),
 }
 

@@ -245,9 +245,10 @@ class Tracker:
 
     def finish(self) -> Trajectory:
         """End the stream: track the last partial window of :meth:`track_events`, run
-        ``config.final_updates`` updates, and return the camera-to-world pose of every grid
-        (keyframes optimised, the others through their stored relative poses or interpolated in
-        time). Later calls return the same trajectory; :meth:`track` is refused afterwards.
+        ``config.final_updates`` updates (after the first optimisation, when the stream ended with
+        fewer than ``init_frames`` frames but at least ``init_min_frames``), and return the
+        camera-to-world pose of every grid (keyframes optimised, the others through their stored
+        relative poses or interpolated in time). Later calls return the same trajectory; :meth:`track` is refused afterwards.
 
         Raises:
             TrackingError: no grid was usable (all skipped or invalid).
@@ -256,8 +257,14 @@ class Tracker:
             if self._stream is not None:
                 for t, v in self._stream.flush():
                     self.track(t, v)
+            last = len(self.history) - 1
+            least = self.config.init_min_frames
+            if not self._initialized and least and self.graph.n >= least:
+                # a clip that ends before init_frames frames moved enough: track what it holds
+                # rather than nothing
+                self._initialized = self.stats.initialized = True
+                self._initialise(last, self.history.t[last])
             if self._initialized:
-                last = len(self.history) - 1
                 for _ in range(self.config.final_updates):
                     if not self._update(last, self.history.t[last]):
                         break
