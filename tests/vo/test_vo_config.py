@@ -59,6 +59,7 @@ def test_yaml_overrides_fields(tmp_path):
     {"init_frames": 4}, {"motion_damping": 1.5}, {"removed_pose": "nearest"}, {"ba_rules": "fast"}, {"window_ms": 0},
     {"patches_per_frame": 2.5}, {"max_step": -1}, {"final_updates": -1}, {"keyframe_beta": 1.5},
     {"keyframe_beta": -0.1}, {"init_min_frames": 1}, {"init_min_frames": 9}, {"init_min_frames": -2},
+    {"init_min_frames": 2.5},
 ])
 def test_invalid_values_are_config_errors(bad):
     with pytest.raises(ConfigError):

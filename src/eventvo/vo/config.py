@@ -137,9 +137,10 @@ class VOConfig:
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
                 raise ConfigError(f"{name} must be a positive integer, got {value!r}")
-        if self.init_min_frames == 1 or not 0 <= self.init_min_frames <= self.init_frames:
+        least = self.init_min_frames
+        if not isinstance(least, int) or isinstance(least, bool) or least == 1 or not 0 <= least <= self.init_frames:
             raise ConfigError(
-                f"init_min_frames must be 0 (off) or 2..init_frames ({self.init_frames}), got {self.init_min_frames}"
+                f"init_min_frames must be 0 (off) or an integer in 2..init_frames ({self.init_frames}), got {least!r}"
             )
         for name in ("init_updates", "final_updates"):
             if getattr(self, name) < 0:

@@ -248,7 +248,8 @@ class Tracker:
         ``config.final_updates`` updates (after the first optimisation, when the stream ended with
         fewer than ``init_frames`` frames but at least ``init_min_frames``), and return the
         camera-to-world pose of every grid (keyframes optimised, the others through their stored
-        relative poses or interpolated in time). Later calls return the same trajectory; :meth:`track` is refused afterwards.
+        relative poses or interpolated in time). Later calls return the same trajectory;
+        :meth:`track` is refused afterwards.
 
         Raises:
             TrackingError: no grid was usable (all skipped or invalid).
