@@ -570,9 +570,12 @@ def _track_with_progress(source, model, config, device, seed: int, quiet: bool, 
 def _not_initialised(stats, config, events, windows: str) -> str:
     """Why tracking never started, and which setting to change."""
     why = []
-    if stats.grids < config.init_frames:
+    # with init_min_frames a stream that ends early starts from that many frames, else init_frames
+    needed = config.init_min_frames or config.init_frames
+    name = "init_min_frames" if config.init_min_frames else "init_frames"
+    if stats.grids < needed:
         ms = max(1, int(events.duration_us / 1e3 / (2 * config.init_frames)))
-        why.append(f"the {stats.grids} windows ({windows}) are fewer than the init_frames={config.init_frames} frames "
+        why.append(f"the {stats.grids} windows ({windows}) are fewer than the {name}={needed} frames "
                    f"needed to start: use shorter windows (--window-ms {ms})")
     if stats.dropped:
         why.append(f"{stats.dropped} of {stats.grids} grids moved less than motion_probe_px={config.motion_probe_px:g} "

@@ -198,6 +198,10 @@ def test_tracking_that_never_initialises_exits_3_and_names_the_setting(files, tm
                  "--window-ms", "200"])
     text = capsys.readouterr().out
     assert code == 3 and "the 3 windows (back-to-back 200 ms) are fewer than the init_frames=" in text
+    # the default front-end starts a stream that ends early from two frames: one window is too few
+    code = main(["run", str(seq), "--out", str(out), "--quiet", "--window-ms", "1000"])
+    text = capsys.readouterr().out
+    assert code == 3 and "the 1 windows (back-to-back 1000 ms) are fewer than the init_min_frames=2 frames" in text
     assert "use shorter windows (--window-ms " in text
 
 

@@ -96,7 +96,7 @@ def record_init_ba(monkeypatch) -> list:
     return calls
 
 
-def initialise(sequence, config, calls) -> Tracker:
+def initialise(sequence, config) -> Tracker:
     tracker = Tracker(sequence.oracle(), sequence.calib, config, seed=0)
     for stamp, voxel in zip(sequence.stamps, sequence.voxels):
         tracker.track(int(stamp), voxel)
@@ -107,7 +107,7 @@ def initialise(sequence, config, calls) -> Tracker:
 
 def test_the_mirror_start_runs_again_from_the_depths_in_reverse_order(forward, monkeypatch):
     calls = record_init_ba(monkeypatch)
-    initialise(forward, MIRROR, calls)
+    initialise(forward, MIRROR)
     k = MIRROR.init_updates
     assert len(calls) == 2 * k
     first_in, first_out, second_in = calls[0], calls[k - 1], calls[k]
@@ -130,7 +130,7 @@ def test_the_mirror_start_keeps_the_run_that_rotates_much_less_and_fits_no_worse
     turn, cost = iter(turns), iter(costs)
     monkeypatch.setattr(Tracker, "_rotation_sum", lambda self: next(turn))
     monkeypatch.setattr(Tracker, "_revision_cost", lambda self: next(cost))
-    tracker = initialise(forward, MIRROR, calls)
+    tracker = initialise(forward, MIRROR)
     k = MIRROR.init_updates
     kept = calls[2 * k - 1 if second else k - 1]
     n = tracker.graph.n

@@ -109,6 +109,7 @@ class VOConfig:
     init_frames: int = 8
     init_updates: int = 12
     init_min_frames: int = 0
+    init_mirror: bool = False
     motion_probe_px: float = 2.0
     depth_init_frames: int = 3
     ba_iterations: int = 2
@@ -128,7 +129,6 @@ class VOConfig:
     min_windows: int = 0
     window_scale: float = 1.0
     hot_pixel_ratio: float = 0.0
-    init_mirror: bool = False
 
     def __post_init__(self) -> None:
         positive = ("patches_per_frame", "removal_window", "optimization_window", "patch_lifetime",

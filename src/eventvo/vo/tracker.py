@@ -13,9 +13,11 @@ Per voxel grid (:meth:`Tracker.track`):
    starts again from the new frame;
 4. forward and backward edges within the patch lifetime are added; once ``init_frames`` frames are
    collected, ``init_updates`` updates run (with ``init_mirror``, a second run from the depths in
-   reverse order, and the fit that rotates less is kept); afterwards one update (flow revisions + BA over the
-   optimisation window) and the keyframe test per frame, then edges older than the removal window
-   are dropped and frames no edge refers to leave the window.
+   reverse order, and the fit that rotates less is kept); afterwards one update (flow revisions +
+   BA over the optimisation window) and the keyframe test per frame, then edges older than the
+   removal window are dropped and frames no edge refers to leave the window. A stream that ends
+   with fewer than ``init_frames`` frames but at least ``init_min_frames`` (when set) gets its
+   first optimisation in :meth:`Tracker.finish`.
 
 Failures are detected, reported (:attr:`Tracker.stats`, :attr:`Tracker.reports`, the
 ``eventvo.vo`` logger) and recovered from: non-finite flow revisions are ignored edge by edge, a BA
